@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<package format="3">
+  <name>kr6_bringup_scripts</name>
+  <version>0.1.0</version>
+  <description>Launch-free bring-up, MCAP record/replay, plots, command-line clients and the demo.</description>
+  <maintainer email="kr6@example.com">kr6 developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>kr6_description</exec_depend>
+  <exec_depend>kr6_kinematics</exec_depend>
+  <exec_depend>kr6_dynamics</exec_depend>
+  <exec_depend>kr6_interfaces</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""KR 6-2 dynamics core (RNE, Euler-Lagrange, Pinocchio), dynamics_server and sim_robot."""
