@@ -1,0 +1,1 @@
+"""ROS glue shared by every kr6 node: names on the wire, QoS profiles, conversions."""

@@ -1,0 +1,59 @@
+"""Bounded ROS waits for clients: service calls with timeout and resend, graph waits.
+
+``spin_until_future_complete`` of rclpy 7.1.6 grows slower with every call (see
+ROS_ON_PIP.md), so everything here spins the executor with ``spin_once`` instead.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from rclpy.client import Client
+from rclpy.executors import Executor
+from rclpy.node import Node
+
+
+class ServiceTimeoutError(TimeoutError):
+    """A service did not answer within the bounded number of attempts."""
+
+
+def spin_until(executor: Executor, predicate: Callable[[], bool], timeout_s: float,
+               step_s: float = 0.01) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds or ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        executor.spin_once(timeout_sec=min(step_s, remaining))
+    return True
+
+
+def wait_for_service(client: Client, timeout_s: float) -> bool:
+    """Bounded wait for a service server to appear."""
+    return client.wait_for_service(timeout_sec=timeout_s)
+
+
+def call_service(executor: Executor, client: Client, request: Any, timeout_s: float = 2.0,
+                 attempts: int = 3) -> Any:
+    """Call a service, resending up to ``attempts`` times if no answer in ``timeout_s``.
+
+    ``wait_for_service`` can return before the server has matched the client, so the
+    first call right after start may be lost: this resends instead of waiting forever.
+    """
+    for _ in range(attempts):
+        if not client.service_is_ready() and not client.wait_for_service(timeout_sec=timeout_s):
+            continue
+        future = client.call_async(request)
+        if spin_until(executor, future.done, timeout_s, step_s=timeout_s):
+            return future.result()
+        client.remove_pending_request(future)
+    raise ServiceTimeoutError(
+        f"{client.srv_name}: no answer after {attempts} attempts of {timeout_s:.1f} s")
+
+
+def wait_for_topic_publishers(node: Node, executor: Executor, topic: str,
+                              timeout_s: float) -> bool:
+    """Bounded wait until ``topic`` has at least one publisher."""
+    return spin_until(executor, lambda: node.count_publishers(topic) > 0, timeout_s, 0.05)

@@ -1,0 +1,19 @@
+"""Names on the wire: the kr6 contract other ROS nodes program against."""
+
+JOINT_STATES = "/joint_states"
+ROBOT_DESCRIPTION = "/robot_description"
+GOAL_POSE = "/kr6/goal_pose"
+JOINT_SETPOINT = "/kr6/joint_setpoint"
+EFFORT_COMMAND = "/kr6/effort_command"
+PLANNED_TRAJECTORY = "/kr6/planned_trajectory"
+TF = "/tf"
+TF_STATIC = "/tf_static"
+CLOCK = "/clock"
+
+COMPUTE_FK = "/kr6/compute_fk"
+COMPUTE_IK = "/kr6/compute_ik"
+COMPUTE_INVERSE_DYNAMICS = "/kr6/compute_inverse_dynamics"
+EXECUTE_MOTION = "/kr6/execute_motion"
+
+SIM_RESET = "/kr6/sim/reset"
+SIM_SET_STATE = "/kr6/sim/set_state"

@@ -1,0 +1,30 @@
+"""Every QoS profile of the project, in one place."""
+
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+#: /robot_description (and /tf_static): latched, the last value for late joiners.
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: /joint_states and other state streams (reliable; a late sample is still useful).
+STATE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
+
+#: Command streams to the robot (/kr6/joint_setpoint, /kr6/effort_command, goal poses).
+COMMAND = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+
+#: Subscriptions of the recorder: deep queues so host stalls of 20-90 ms drop nothing
+#: at 1 kHz (the default depth 10 loses 3-10 %).
+RECORDER_DEPTH = 1000
+RECORDER = QoSProfile(depth=RECORDER_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+#: /clock of the simulated robot in lock-step mode.
+CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                   reliability=ReliabilityPolicy.BEST_EFFORT,
+                   durability=DurabilityPolicy.VOLATILE)
