@@ -53,15 +53,18 @@ class NodeProcess:
 
     @classmethod
     def start(cls, name: str, cmd: list[str], env: dict[str, str], log_dir: Path,
-              detach: bool = False) -> "NodeProcess":
-        """Start ``cmd``; ``detach`` puts it in its own session (survives this process)."""
+              detach: bool = False, pass_fds: tuple[int, ...] = ()) -> "NodeProcess":
+        """Start ``cmd``; ``detach`` puts it in its own session (survives this process).
+
+        ``pass_fds`` are inherited by the child (a domain lease stays held while it runs).
+        """
         log_dir.mkdir(parents=True, exist_ok=True)
         log_path = log_dir / f"{name}.log"
         proc = cls(name=name, cmd=cmd, env=env, log_path=log_path)
         with open(log_path, "ab") as log:
             proc.popen = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL,
-                                          start_new_session=True if detach else False)
+                                          start_new_session=detach, pass_fds=pass_fds)
         proc.started_at = time.monotonic()
         return proc
 

@@ -1,0 +1,267 @@
+"""Launch-free bring-up: ``./kr6 up``, ``./kr6 status``, ``./kr6 down``.
+
+``up`` starts every node of the stack as its own process, waits (bounded) until each
+is ready — its service answers, ``/joint_states`` flows, the URDF is latched — prints a
+status table and returns 0, or non-zero with the failing node's last log lines. The
+run directory (``runs/<timestamp>-up/``, ``runs/current`` points at the newest) holds
+one log per node and ``state.json`` that ``status`` and ``down`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+from kr6_bringup_scripts.domain import DomainLease, lease_domain, ros_environment
+from kr6_bringup_scripts.processes import (NodeProcess, node_command, pid_alive, stop_pid)
+
+STACK = ("robot_description_publisher", "kinematics_server", "dynamics_server",
+         "sim_robot", "motion_server")
+READY_TIMEOUT_S = 30.0
+DEFAULT_RUNS_DIR = Path(os.environ.get("KR6_RUNS_DIR", Path.cwd() / "runs"))
+
+
+class BringupError(RuntimeError):
+    """A node of the stack did not come up; the message carries its last log lines."""
+
+
+@dataclass
+class NodeRecord:
+    """One started node as ``state.json`` stores it."""
+
+    name: str
+    pid: int
+    log: str
+    ready_s: float | None = None
+
+
+def _ready_checks(names: list[str], record_file: str | None):
+    """A probe node on the domain and one readiness predicate per node."""
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from kr6_description.ros import names as wire
+    from kr6_description.ros import qos
+    from kr6_interfaces.action import ExecuteMotion
+    from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("kr6_bringup_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    seen = {"urdf": False, "joint_states": False}
+    node.create_subscription(String, wire.ROBOT_DESCRIPTION,
+                             lambda _m: seen.__setitem__("urdf", True), qos.LATCHED)
+    node.create_subscription(JointState, wire.JOINT_STATES,
+                             lambda _m: seen.__setitem__("joint_states", True), qos.STATE)
+    pending: dict[str, object] = {}
+
+    def service_answers(srv_type, srv_name: str) -> Callable[[], bool]:
+        client = node.create_client(srv_type, srv_name)
+
+        def check() -> bool:
+            future = pending.get(srv_name)
+            if future is not None and future.done():
+                return True
+            if future is None and client.service_is_ready():
+                pending[srv_name] = client.call_async(srv_type.Request())
+            return False
+        return check
+
+    motion = ActionClient(node, ExecuteMotion, wire.EXECUTE_MOTION)
+    checks: dict[str, Callable[[], bool]] = {
+        "robot_description_publisher": lambda: seen["urdf"],
+        "kinematics_server": service_answers(GetPositionFK, wire.COMPUTE_FK),
+        "dynamics_server": service_answers(GetInverseDynamics, wire.COMPUTE_INVERSE_DYNAMICS),
+        "sim_robot": lambda: seen["joint_states"],
+        "motion_server": motion.server_is_ready,
+        "kr6_record": lambda: record_file is not None and any(
+            Path(record_file).parent.glob(Path(record_file).stem + "*")),
+    }
+
+    def close() -> None:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return executor, {n: checks[n] for n in names}, close
+
+
+def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
+       foreground: bool = False, ready_timeout_s: float = READY_TIMEOUT_S) -> int:
+    """Start the stack; returns the process exit code (0 = everything ready)."""
+    lease: DomainLease | None = None
+    if domain_id is None and "ROS_DOMAIN_ID" not in os.environ:
+        lease = lease_domain()
+        domain_id = lease.domain_id
+    elif domain_id is None:
+        domain_id = int(os.environ["ROS_DOMAIN_ID"])
+    env = ros_environment(domain_id)
+    os.environ.update({"ROS_DOMAIN_ID": str(domain_id),
+                       "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
+    run_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = run_dir / "logs"
+    all_names = list(names) + (["kr6_record"] if record else [])
+    keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
+    procs: list[NodeProcess] = []
+    t0 = time.monotonic()
+    for name in all_names:
+        args = [record] if name == "kr6_record" else None
+        procs.append(NodeProcess.start(name, node_command(name, args=args), env, log_dir,
+                                       detach=not foreground, pass_fds=keep_lease))
+    executor, checks, close = _ready_checks(all_names, record)
+    records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
+    failed: list[str] = []
+    try:
+        deadline = t0 + ready_timeout_s
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            for proc in procs:
+                rec = records[proc.name]
+                if rec.ready_s is None and checks[proc.name]():
+                    rec.ready_s = time.monotonic() - t0
+            dead = [p.name for p in procs if not p.alive()]
+            if dead or all(r.ready_s is not None for r in records.values()):
+                break
+        failed = [n for n, r in records.items() if r.ready_s is None]
+    finally:
+        close()
+    _write_state(run_dir, domain_id, list(records.values()), record)
+    print_table(list(records.values()), domain_id)
+    if failed:
+        for proc in procs:
+            if proc.name in failed:
+                print(f"\n--- {proc.name} did not come up within {ready_timeout_s:.0f} s "
+                      f"({'exited' if not proc.alive() else 'still running'}); last log lines:"
+                      f"\n{proc.tail()}", file=sys.stderr)
+        for proc in procs:
+            proc.stop()
+        return 1
+    if foreground:
+        return _foreground(procs)
+    return 0
+
+
+def _foreground(procs: list[NodeProcess]) -> int:
+    print("stack running in the foreground: Ctrl-C stops every node", flush=True)
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("now", True))
+    try:
+        while not stop["now"] and all(p.alive() for p in procs):
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    dead = [p.name for p in procs if not p.alive()]
+    for proc in reversed(procs):
+        proc.stop()
+    if dead:
+        print(f"stopped because {', '.join(dead)} exited", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _write_state(run_dir: Path, domain_id: int, records: list[NodeRecord],
+                 record: str | None) -> None:
+    state = {"domain_id": domain_id, "record": record, "started": time.time(),
+             "nodes": [asdict(r) for r in records]}
+    (run_dir / "state.json").write_text(json.dumps(state, indent=2))
+    current = run_dir.parent / "current"
+    if current.is_symlink() or current.exists():
+        current.unlink()
+    current.symlink_to(run_dir.name)
+
+
+def _read_state(runs_dir: Path) -> tuple[Path, dict]:
+    run_dir = (runs_dir / "current").resolve()
+    try:
+        return run_dir, json.loads((run_dir / "state.json").read_text())
+    except (OSError, ValueError):
+        raise BringupError(f"no stack found under {runs_dir} (start one with ./kr6 up)") \
+            from None
+
+
+def print_table(records: list[NodeRecord], domain_id: int) -> None:
+    print(f"ROS_DOMAIN_ID={domain_id}")
+    print(f"{'node':<30} {'pid':>8} {'state':<8} {'ready (s)':>9}")
+    for rec in records:
+        state = "running" if pid_alive(rec.pid) else "dead"
+        ready = f"{rec.ready_s:.2f}" if rec.ready_s is not None else "-"
+        print(f"{rec.name:<30} {rec.pid:>8} {state:<8} {ready:>9}")
+
+
+def status(runs_dir: Path) -> int:
+    """Print the table of the current stack; 1 if any node is dead, 2 if none is up."""
+    try:
+        _, state = _read_state(runs_dir)
+    except BringupError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    records = [NodeRecord(**n) for n in state["nodes"]]
+    print_table(records, state["domain_id"])
+    dead = [r.name for r in records if not pid_alive(r.pid)]
+    if dead:
+        print(f"not running: {', '.join(dead)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def down(runs_dir: Path) -> int:
+    """SIGINT every node (recorder last, so bags close with everything), then SIGTERM."""
+    try:
+        _, state = _read_state(runs_dir)
+    except BringupError as exc:
+        print(exc, file=sys.stderr)
+        return 0
+    records = [NodeRecord(**n) for n in state["nodes"]]
+    ordered = [r for r in records if r.name != "kr6_record"] + \
+              [r for r in records if r.name == "kr6_record"]
+    ok = True
+    for rec in ordered:
+        if pid_alive(rec.pid):
+            stopped = stop_pid(rec.pid)
+            ok &= stopped
+            print(f"{rec.name:<30} {'stopped' if stopped else 'did not stop'}")
+    return 0 if ok else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="kr6", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_up = sub.add_parser("up", help="start the stack")
+    p_up.add_argument("--only", help="comma-separated nodes to start (default: all)")
+    p_up.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (default: environment, "
+                      "else a private leased id)")
+    p_up.add_argument("--record", metavar="FILE", help="also record everything to FILE")
+    p_up.add_argument("--foreground", action="store_true", help="stay attached; Ctrl-C stops")
+    p_up.add_argument("--run-dir", type=Path, help="where logs and state go")
+    p_up.add_argument("--timeout", type=float, default=READY_TIMEOUT_S)
+    for name in ("status", "down"):
+        sub.add_parser(name)
+    parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS_DIR)
+    args = parser.parse_args(argv)
+    if args.command == "up":
+        names = list(STACK) if not args.only else [n.strip() for n in args.only.split(",")]
+        unknown = [n for n in names if n not in STACK]
+        if unknown:
+            parser.error(f"unknown node(s): {', '.join(unknown)} (known: {', '.join(STACK)})")
+        run_dir = args.run_dir or args.runs_dir / time.strftime("%Y%m%d-%H%M%S-up")
+        record = str(Path(args.record).resolve()) if args.record else None
+        return up(names, args.domain, record, run_dir, args.foreground, args.timeout)
+    if args.command == "status":
+        return status(args.runs_dir)
+    return down(args.runs_dir)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""``./kr6 plot FILE``: PNG figures of a bag, like the thesis's (chapter 5).
+
+Joint positions, velocities and efforts versus time (from ``/joint_states``), the TCP
+path in 3D (FK of the recorded joint states, tool0 in base_link) and the tracking
+error of ``/joint_states`` against ``/kr6/joint_setpoint``. Files are written next to
+the bag as ``<bag stem>_<figure>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kr6_description import default_model
+from kr6_description.dh import dh_chain
+from kr6_description.ros import names
+
+
+class PlotError(RuntimeError):
+    """The bag cannot be plotted (missing, unreadable or without joint states)."""
+
+
+@dataclass(frozen=True)
+class JointSeries:
+    """A JointState topic as arrays: t (s from the bag start), q, v, tau (N, 6)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+
+
+def _series(rows: list[tuple[float, list, list, list]], t0: float) -> JointSeries:
+    def column(k: int) -> np.ndarray:
+        return np.array([r[k] if len(r[k]) == 6 else [np.nan] * 6 for r in rows], dtype=float)
+    t = np.array([r[0] for r in rows]) - t0
+    return JointSeries(t, column(1), column(2), column(3))
+
+
+def read_joint_topics(bag: Path, joint_names: tuple[str, ...]) -> dict[str, JointSeries]:
+    """Every JointState topic of the bag, ordered by joint name, keyed by topic."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    rows: dict[str, list] = {}
+    t0 = None
+    try:
+        with open(bag, "rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, msg in reader.iter_decoded_messages():
+                t = message.log_time * 1e-9
+                t0 = t if t0 is None else min(t0, t)
+                if schema is None or schema.name != "sensor_msgs/msg/JointState":
+                    continue
+                order = ([list(msg.name).index(n) for n in joint_names]
+                         if set(joint_names) <= set(msg.name) else list(range(6)))
+
+                def pick(values, order=order):
+                    return [values[i] for i in order] if len(values) >= 6 else []
+                rows.setdefault(channel.topic, []).append(
+                    (t, pick(msg.position), pick(msg.velocity), pick(msg.effort)))
+    except OSError as exc:
+        raise PlotError(f"{bag}: {exc.strerror}") from None
+    except Exception as exc:  # mcap raises several types for a corrupt file
+        raise PlotError(f"{bag}: not a readable MCAP file ({exc})") from None
+    if names.JOINT_STATES not in rows:
+        raise PlotError(f"{bag}: no {names.JOINT_STATES} messages")
+    return {topic: _series(r, t0 or 0.0) for topic, r in rows.items()}
+
+
+def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
+    """Write the figures of ``bag``; returns their paths."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = default_model()
+    series = read_joint_topics(bag, model.joint_names)
+    js = series[names.JOINT_STATES]
+    labels = [f"A{i}" for i in range(1, 7)]
+    out: list[Path] = []
+
+    def save(fig, suffix: str) -> None:
+        path = bag.with_name(f"{bag.stem}_{suffix}.png")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(path)
+
+    for attr, title, unit in (("q", "Joint positions", "rad"),
+                              ("v", "Joint velocities", "rad/s"),
+                              ("tau", "Joint efforts", "N·m")):
+        values = getattr(js, attr)
+        if np.all(np.isnan(values)):
+            continue
+        fig, ax = plt.subplots(figsize=(9, 4.5))
+        ax.plot(js.t, values)
+        ax.set(title=f"{title} ({names.JOINT_STATES})", xlabel="time (s)",
+               ylabel=f"{title.split()[1]} ({unit})")
+        ax.grid(True)
+        ax.legend(labels, ncol=6, loc="upper right", fontsize="small")
+        save(fig, {"q": "positions", "v": "velocities", "tau": "efforts"}[attr])
+
+    X_BT = dh_chain(model, js.q)[:, 5] @ model.tool(tool).X_FT
+    p = X_BT[:, :3, 3]
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], label="tool0 (measured)")
+    ax.set(title="TCP path in base_link", xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    ax.legend()
+    save(fig, "tcp_path")
+
+    setpoints = series.get(names.JOINT_SETPOINT)
+    if setpoints is not None and len(setpoints.t) > 1:
+        fig, ax = plt.subplots(figsize=(9, 4.5))
+        inside = (js.t >= setpoints.t[0]) & (js.t <= setpoints.t[-1])
+        for j in range(6):
+            ref = np.interp(js.t[inside], setpoints.t, setpoints.q[:, j])
+            ax.plot(js.t[inside], np.rad2deg(js.q[inside, j] - ref) * 1e3, label=labels[j])
+        ax.set(title="Tracking error (joint_states − joint_setpoint)", xlabel="time (s)",
+               ylabel="error (mdeg)")
+        ax.grid(True)
+        ax.legend(ncol=6, loc="upper right", fontsize="small")
+        save(fig, "tracking_error")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="kr6 plot", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", type=Path)
+    parser.add_argument("--tool", help="tool for the TCP path (default: the model's)")
+    args = parser.parse_args(argv)
+    try:
+        for path in plot_bag(args.bag, args.tool):
+            print(path)
+    except (PlotError, KeyError) as exc:
+        print(f"kr6 plot: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
