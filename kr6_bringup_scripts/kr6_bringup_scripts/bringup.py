@@ -99,8 +99,12 @@ def _ready_checks(names: list[str], record_file: str | None):
 
 
 def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
-       foreground: bool = False, ready_timeout_s: float = READY_TIMEOUT_S) -> int:
-    """Start the stack; returns the process exit code (0 = everything ready)."""
+       foreground: bool = False, ready_timeout_s: float = READY_TIMEOUT_S,
+       params: dict[str, list[str]] | None = None) -> int:
+    """Start the stack; returns the process exit code (0 = everything ready).
+
+    ``params`` maps a node name to its ``name:=value`` ROS parameter overrides.
+    """
     lease: DomainLease | None = None
     if domain_id is None and "ROS_DOMAIN_ID" not in os.environ:
         lease = lease_domain()
@@ -118,7 +122,8 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     t0 = time.monotonic()
     for name in all_names:
         args = [record] if name == "kr6_record" else None
-        procs.append(NodeProcess.start(name, node_command(name, args=args), env, log_dir,
+        ros_args = [x for p in (params or {}).get(name, []) for x in ("-p", p)]
+        procs.append(NodeProcess.start(name, node_command(name, ros_args, args), env, log_dir,
                                        detach=not foreground, pass_fds=keep_lease))
     executor, checks, close = _ready_checks(all_names, record)
     records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
@@ -246,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--foreground", action="store_true", help="stay attached; Ctrl-C stops")
     p_up.add_argument("--run-dir", type=Path, help="where logs and state go")
     p_up.add_argument("--timeout", type=float, default=READY_TIMEOUT_S)
+    p_up.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                      help="a ROS parameter for one node, e.g. sim_robot:clock:=fast")
     for name in ("status", "down"):
         sub.add_parser(name)
     parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS_DIR)
@@ -257,7 +264,13 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unknown node(s): {', '.join(unknown)} (known: {', '.join(STACK)})")
         run_dir = args.run_dir or args.runs_dir / time.strftime("%Y%m%d-%H%M%S-up")
         record = str(Path(args.record).resolve()) if args.record else None
-        return up(names, args.domain, record, run_dir, args.foreground, args.timeout)
+        params: dict[str, list[str]] = {}
+        for item in args.param:
+            node, sep, assignment = item.partition(":")
+            if not sep or ":=" not in assignment:
+                parser.error(f"--param {item}: expected NODE:NAME:=VALUE")
+            params.setdefault(node, []).append(assignment)
+        return up(names, args.domain, record, run_dir, args.foreground, args.timeout, params)
     if args.command == "status":
         return status(args.runs_dir)
     return down(args.runs_dir)

@@ -1,0 +1,89 @@
+"""System test: ./kr6 up / status / down as processes; a killed node is reported."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from kr6_bringup_scripts.domain import lease_domain
+from kr6_bringup_scripts.processes import pid_alive
+
+UP_TIMEOUT_S = 90.0
+DOWN_TIMEOUT_S = 60.0
+EXIT_WAIT_S = 10.0
+
+
+def _bringup(runs_dir, *args: str, env: dict, timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.bringup", "--runs-dir",
+                           str(runs_dir), *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _wait_gone(pids: list[int], timeout_s: float) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and any(pid_alive(p) for p in pids):
+        time.sleep(0.1)
+    return [p for p in pids if pid_alive(p)]
+
+
+def test_up_status_kill_down_leaves_nothing_behind(tmp_path):
+    runs = tmp_path / "runs"
+    with lease_domain() as lease:
+        env = lease.env
+        pids: list[int] = []
+        try:
+            up = _bringup(runs, "up", "--domain", str(lease.domain_id), env=env,
+                          timeout=UP_TIMEOUT_S)
+            state = json.loads((runs / "current" / "state.json").read_text())
+            pids = [n["pid"] for n in state["nodes"]]
+            assert up.returncode == 0, up.stdout + up.stderr
+            assert state["domain_id"] == lease.domain_id
+            names = [n["name"] for n in state["nodes"]]
+            assert names == ["robot_description_publisher", "kinematics_server",
+                             "dynamics_server", "sim_robot", "motion_server"]
+            assert all(n["ready_s"] is not None for n in state["nodes"])
+            for name in names:
+                assert name in up.stdout
+            status = _bringup(runs, "status", env=env, timeout=30)
+            assert status.returncode == 0, status.stdout + status.stderr
+
+            victim = next(n for n in state["nodes"] if n["name"] == "kinematics_server")
+            os.kill(victim["pid"], signal.SIGKILL)
+            assert not _wait_gone([victim["pid"]], EXIT_WAIT_S)
+            status = _bringup(runs, "status", env=env, timeout=30)
+            assert status.returncode == 1
+            assert "not running: kinematics_server" in status.stderr
+            others = [n["pid"] for n in state["nodes"] if n["name"] != "kinematics_server"]
+            assert all(pid_alive(p) for p in others), status.stdout
+
+            down = _bringup(runs, "down", env=env, timeout=DOWN_TIMEOUT_S)
+            assert down.returncode == 0, down.stdout + down.stderr
+            assert not _wait_gone(pids, EXIT_WAIT_S)
+        finally:
+            for pid in pids:
+                if pid_alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+
+
+def test_up_reports_a_node_that_cannot_start(tmp_path):
+    runs = tmp_path / "runs"
+    with lease_domain() as lease:
+        env = lease.env
+        result = _bringup(runs, "up", "--only", "robot_description_publisher", "--domain",
+                          str(lease.domain_id), "--timeout", "20", env=env, timeout=60)
+        assert result.returncode == 0, result.stderr
+        _bringup(runs, "down", env=env, timeout=DOWN_TIMEOUT_S)
+        bad_file = tmp_path / "broken.yaml"
+        bad_file.write_text("format: kr6_robot_parameters/1\n")
+        result = subprocess.run(
+            [sys.executable, "-m", "kr6_bringup_scripts.bringup", "--runs-dir", str(runs),
+             "up", "--only", "robot_description_publisher", "--domain", str(lease.domain_id),
+             "--timeout", "20", "--param", f"robot_description_publisher:parameter_file:="
+             f"{bad_file}"], env=env, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 1
+        assert "robot_description_publisher did not come up" in result.stderr
+        assert "dh: missing" in result.stderr
