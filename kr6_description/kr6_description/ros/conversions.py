@@ -1,0 +1,120 @@
+"""Every message <-> numpy conversion of the project, in one place.
+
+Joint vectors are (6,) float arrays in joint_a1..joint_a6 order (rad, rad/s, N*m);
+wrenches are [f; n] (6,) in the message's frame. Malformed input raises
+:class:`MessageConversionError` whose ``field`` names the offending message field, so a
+node can answer with an error code and a message instead of dying.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Wrench
+from sensor_msgs.msg import JointState
+
+N_JOINTS = 6
+
+
+class MessageConversionError(ValueError):
+    """A message field cannot be converted; ``field`` names it."""
+
+    def __init__(self, field: str, problem: str) -> None:
+        super().__init__(f"{field}: {problem}")
+        self.field = field
+
+
+def vector_from_field(values: Sequence[float], field: str, length: int = N_JOINTS,
+                      empty: np.ndarray | None = None) -> np.ndarray:
+    """A float64[] field as an array of ``length`` finite values.
+
+    An empty field gives ``empty`` (zeros if None); any other length is an error.
+    """
+    if len(values) == 0:
+        return np.zeros(length) if empty is None else np.array(empty, dtype=float)
+    if len(values) != length:
+        raise MessageConversionError(field, f"expected {length} values, got {len(values)}")
+    array = np.array(values, dtype=float)
+    if not np.isfinite(array).all():
+        bad = int(np.flatnonzero(~np.isfinite(array))[0])
+        raise MessageConversionError(field, f"value {bad} is {array[bad]} (NaN or infinity)")
+    return array
+
+
+def q_from_joint_state(msg: JointState, joint_names: Sequence[str],
+                       field: str = "robot_state", allow_empty: bool = False) -> np.ndarray:
+    """Joint positions of ``msg`` in ``joint_names`` order.
+
+    Names may come in any order (mapped by name) or be empty (positions then in
+    ``joint_names`` order). Unknown, missing or repeated names, a wrong number of
+    positions and NaN/inf are errors. ``allow_empty``: no positions at all gives zeros.
+    """
+    positions = list(msg.position)
+    names = list(msg.name)
+    if not names:
+        if positions:
+            return vector_from_field(positions, f"{field}.position", len(joint_names))
+        if allow_empty:
+            return np.zeros(len(joint_names))
+        raise MessageConversionError(f"{field}.position",
+                                     f"expected {len(joint_names)} values, got 0")
+    if len(names) != len(positions):
+        raise MessageConversionError(
+            f"{field}.position", f"{len(positions)} positions for {len(names)} names")
+    index = {name: i for i, name in enumerate(names)}
+    if len(index) != len(names):
+        raise MessageConversionError(f"{field}.name", "a joint name is repeated")
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        raise MessageConversionError(
+            f"{field}.name", f"unknown joint '{unknown[0]}' (joints: {', '.join(joint_names)})")
+    missing = [n for n in joint_names if n not in index]
+    if missing:
+        raise MessageConversionError(f"{field}.name", f"joint '{missing[0]}' is missing")
+    q = np.array([positions[index[n]] for n in joint_names], dtype=float)
+    if not np.isfinite(q).all():
+        bad = joint_names[int(np.flatnonzero(~np.isfinite(q))[0])]
+        raise MessageConversionError(f"{field}.position", f"{bad} is NaN or infinity")
+    return q
+
+
+def joint_state_from_arrays(joint_names: Sequence[str], q: np.ndarray,
+                            v: np.ndarray | None = None, tau: np.ndarray | None = None,
+                            stamp: Time | None = None) -> JointState:
+    """A JointState named ``joint_names`` (joint order) with positions, velocities, efforts."""
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(joint_names)
+    msg.position = np.asarray(q, dtype=float).tolist()
+    if v is not None:
+        msg.velocity = np.asarray(v, dtype=float).tolist()
+    if tau is not None:
+        msg.effort = np.asarray(tau, dtype=float).tolist()
+    return msg
+
+
+def wrench_to_array(msg: Wrench, field: str = "tool_wrench") -> np.ndarray:
+    """[fx, fy, fz, nx, ny, nz] (N, N*m) of a Wrench; NaN/inf is an error."""
+    w = np.array([msg.force.x, msg.force.y, msg.force.z,
+                  msg.torque.x, msg.torque.y, msg.torque.z], dtype=float)
+    if not np.isfinite(w).all():
+        raise MessageConversionError(field, "contains NaN or infinity")
+    return w
+
+
+def time_to_seconds(stamp: Time) -> float:
+    """builtin_interfaces/Time as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_time(seconds: float) -> Time:
+    """Float seconds (>= 0) as builtin_interfaces/Time."""
+    sec = math.floor(seconds)
+    nanosec = int(round((seconds - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=int(sec), nanosec=nanosec)
