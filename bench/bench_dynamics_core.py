@@ -1,0 +1,147 @@
+"""Benchmark of the dynamics core (no ROS): per-call times and simulation rates.
+
+Run in the workspace environment, e.g. ``./kr6 exec -- python bench/bench_dynamics_core.py``
+(or with ``PYTHONPATH=kr6_description:kr6_dynamics``). Times are the best of
+``REPEATS`` timeit runs, in microseconds per call.
+"""
+
+from __future__ import annotations
+
+import time
+import timeit
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from kr6_description import default_model
+from kr6_dynamics.dynamics import Dynamics
+from kr6_dynamics.lagrange import lagrange_inverse_dynamics
+from kr6_dynamics.physics import PhysicsStepper
+from kr6_dynamics.rne import rne_inverse_dynamics
+
+FAST_PATH_TARGET_US = 5.0
+REPEATS = 5
+SEED = 7
+SIMULATED_STEPS = 2000
+
+
+@dataclass(frozen=True)
+class CoreBenchmark:
+    """Per-call times (us) and simulation rates (steps/s) of the dynamics core."""
+
+    rne_us: float
+    lagrange_us: float
+    inverse_dynamics_us: float
+    pin_rnea_us: float
+    forward_dynamics_us: float
+    pin_aba_us: float
+    simulate_rk4_steps_per_s: float
+    simulate_semi_implicit_steps_per_s: float
+    stepper_rk4_steps_per_s: float
+    stepper_semi_implicit_steps_per_s: float
+    stepper_contact_rk4_steps_per_s: float
+
+    @property
+    def fast_path_passed(self) -> bool:
+        """True when inverse_dynamics meets FAST_PATH_TARGET_US."""
+        return self.inverse_dynamics_us <= FAST_PATH_TARGET_US
+
+
+def _per_call_us(call: Callable[[], object], number: int) -> float:
+    return min(timeit.repeat(call, number=number, repeat=REPEATS)) / number * 1e6
+
+
+def _steps_per_s(run: Callable[[], object], steps: int) -> float:
+    best = min(_wall(run) for _ in range(3))
+    return steps / best
+
+
+def _wall(run: Callable[[], object]) -> float:
+    start = time.perf_counter()
+    run()
+    return time.perf_counter() - start
+
+
+def _stepper_run(stepper: PhysicsStepper, q0: np.ndarray, tau: Callable[[np.ndarray],
+                                                                        np.ndarray]) -> None:
+    stepper.reset(q0)
+    for _ in range(SIMULATED_STEPS):
+        stepper.step(tau(stepper.q))
+
+
+def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
+    """Measure the core and report one line per figure through ``report``."""
+    model = default_model()
+    dynamics = Dynamics(model)
+    rng = np.random.default_rng(SEED)
+    q = rng.uniform(0.5 * model.q_min, 0.5 * model.q_max)
+    v = rng.uniform(-model.v_max, model.v_max)
+    a = rng.uniform(-model.a_max, model.a_max)
+    pin_model = dynamics.pinocchio_model()
+    pin_data = pin_model.createData()
+    tau = dynamics.inverse_dynamics(q, v, a)
+
+    rne_us = _per_call_us(lambda: rne_inverse_dynamics(model, q, v, a), 200)
+    lagrange_us = _per_call_us(lambda: lagrange_inverse_dynamics(model, q, v, a), 100)
+    fast_us = _per_call_us(lambda: dynamics.inverse_dynamics(q, v, a), 100_000)
+    rnea_us = _per_call_us(lambda: pin.rnea(pin_model, pin_data, q, v, a), 100_000)
+    forward_us = _per_call_us(lambda: dynamics.forward_dynamics(q, v, tau), 100_000)
+    aba_us = _per_call_us(lambda: pin.aba(pin_model, pin_data, q, v, tau), 100_000)
+
+    duration = SIMULATED_STEPS * 1e-3
+    simulate_rates = [
+        _steps_per_s(lambda m=method: dynamics.simulate(q, np.zeros(6), np.zeros(6), duration,
+                                                        1e-3, method=m), SIMULATED_STEPS)
+        for method in ("rk4", "semi_implicit_euler")]
+    hold = dynamics.gravity_torques
+    stepper_rates = []
+    for method in ("rk4", "semi_implicit_euler"):
+        stepper = PhysicsStepper(model, method=method)
+        stepper_rates.append(_steps_per_s(lambda s=stepper: _stepper_run(s, q, hold),
+                                          SIMULATED_STEPS))
+    resting = np.zeros(6)
+    resting[1] = model.q_max[1]
+    contact = PhysicsStepper(model)
+    push = np.zeros(6)
+    push[1] = model.tau_max[1]
+    contact_rate = _steps_per_s(lambda: _stepper_run(contact, resting, lambda _: push),
+                                SIMULATED_STEPS)
+
+    result = CoreBenchmark(
+        rne_us=rne_us, lagrange_us=lagrange_us, inverse_dynamics_us=fast_us,
+        pin_rnea_us=rnea_us, forward_dynamics_us=forward_us, pin_aba_us=aba_us,
+        simulate_rk4_steps_per_s=simulate_rates[0],
+        simulate_semi_implicit_steps_per_s=simulate_rates[1],
+        stepper_rk4_steps_per_s=stepper_rates[0],
+        stepper_semi_implicit_steps_per_s=stepper_rates[1],
+        stepper_contact_rk4_steps_per_s=contact_rate)
+    rows = [
+        ("inverse dynamics per call", None, ""),
+        ("RNE written out (rne.py)", rne_us, "us"),
+        ("Euler-Lagrange (lagrange.py)", lagrange_us, "us"),
+        ("fast path Dynamics.inverse_dynamics", fast_us,
+         f"us  ({fast_us / rnea_us:.2f} x pin.rnea)"),
+        ("raw pin.rnea (baseline)", rnea_us, "us"),
+        ("forward dynamics per call", None, ""),
+        ("Dynamics.forward_dynamics", forward_us, f"us  ({forward_us / aba_us:.2f} x pin.aba)"),
+        ("raw pin.aba", aba_us, "us"),
+        ("simulation, dt = 1 ms", None, ""),
+        ("Dynamics.simulate rk4", simulate_rates[0], "steps/s"),
+        ("Dynamics.simulate semi-implicit Euler", simulate_rates[1], "steps/s"),
+        ("PhysicsStepper rk4, gravity hold", stepper_rates[0], "steps/s"),
+        ("PhysicsStepper semi-implicit, gravity hold", stepper_rates[1], "steps/s"),
+        ("PhysicsStepper rk4, pushed on an end stop", contact_rate,
+         f"steps/s  ({contact.contact_substeps} substeps per step)"),
+    ]
+    for label, value, unit in rows:
+        report(f"{label}:" if value is None else f"  {label:<44}{value:12.2f} {unit}")
+    verdict = "PASS" if result.fast_path_passed else "FAIL"
+    report(f"target: fast path <= {FAST_PATH_TARGET_US:.1f} us per call: {verdict} "
+           f"({fast_us:.2f} us)")
+    return result
+
+
+if __name__ == "__main__":
+    run_core()

@@ -1,0 +1,107 @@
+"""Shared parts of the ROS benchmarks: a private domain, server processes, latency stats."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from kr6_bringup_scripts.domain import lease_domain
+from kr6_bringup_scripts.processes import NodeProcess, node_command
+from kr6_description.ros.client import call_service
+
+TRIGGER_SCRIPT = Path(__file__).with_name("trigger_server.py")
+WARMUP_CALLS = 50
+SERVER_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True)
+class Latency:
+    """Round-trip latencies of sequential calls (s)."""
+
+    samples: np.ndarray
+
+    @property
+    def p50(self) -> float:
+        return float(np.percentile(self.samples, 50))
+
+    @property
+    def p99(self) -> float:
+        return float(np.percentile(self.samples, 99))
+
+    def line(self, label: str) -> str:
+        return (f"{label:<34} p50 {self.p50 * 1e3:7.3f} ms   p99 {self.p99 * 1e3:7.3f} ms   "
+                f"({len(self.samples)} calls, {len(self.samples) / self.samples.sum():.0f}/s)")
+
+
+@dataclass
+class BenchSession:
+    env: dict
+    log_dir: Path
+    node: Any
+    executor: SingleThreadedExecutor
+    processes: list
+
+    def start_node(self, name: str, ros_args: list[str] | None = None) -> NodeProcess:
+        proc = NodeProcess.start(name, node_command(name, ros_args), self.env, self.log_dir)
+        self.processes.append(proc)
+        return proc
+
+    def start_trigger_server(self) -> NodeProcess:
+        proc = NodeProcess.start("trigger_server", [sys.executable, str(TRIGGER_SCRIPT)],
+                                 self.env, self.log_dir)
+        self.processes.append(proc)
+        return proc
+
+    def latency(self, srv_type: Any, srv_name: str, request: Any, calls: int) -> Latency:
+        """``calls`` sequential calls (after a warm-up), each waited for by spin_once."""
+        client = self.node.create_client(srv_type, srv_name)
+        if not client.wait_for_service(timeout_sec=SERVER_TIMEOUT_S):
+            raise RuntimeError(f"{srv_name} not available")
+        for _ in range(WARMUP_CALLS):
+            call_service(self.executor, client, request, 2.0)
+        samples = np.empty(calls)
+        for k in range(calls):
+            t0 = time.perf_counter()
+            future = client.call_async(request)
+            while not future.done():
+                self.executor.spin_once(timeout_sec=1.0)
+            samples[k] = time.perf_counter() - t0
+        self.node.destroy_client(client)
+        return Latency(samples)
+
+
+@contextmanager
+def bench_session() -> Iterator[BenchSession]:
+    """Lease a domain, init rclpy on it; stop every started process at the end."""
+    lease = lease_domain()
+    lease.apply()
+    context = Context()
+    rclpy.init(context=context, domain_id=lease.domain_id)
+    node = rclpy.create_node("kr6_bench_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    log_dir = Path(tempfile.mkdtemp(prefix="kr6-bench-"))
+    session = BenchSession(lease.env, log_dir, node, executor, [])
+    try:
+        yield session
+    finally:
+        for proc in session.processes:
+            proc.stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        lease.release()
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"

@@ -1,0 +1,293 @@
+"""Physics of the simulated KR 6-2: fixed steps of the forward dynamics (ABA) with drive
+saturation and stiff damped end stops, for the sim_robot node at 1 kHz.
+
+Each step holds the commanded torque, clipped to ``[-tau_max, tau_max]``, and integrates
+``M(q) a = tau - C v - g - tau_f(v) + tau_stop(q, v) + J_T^T w_T`` (module
+:mod:`kr6_dynamics.dynamics`) with RK4 or semi-implicit Euler.
+
+End stops: beyond a joint limit a one-sided spring-damper acts on that joint alone::
+
+    tau_stop,i = min(0, -K_i (q_i - q_max,i) - D_i v_i)    if q_i > q_max,i
+    tau_stop,i = max(0, -K_i (q_i - q_min,i) - D_i v_i)    if q_i < q_min,i
+
+so it never pulls a joint into the stop. :func:`end_stop_gains` sizes the gains by
+energy: a joint reaching its stop at ``v_max`` with the saturated drive and gravity
+pushing it in (``T_i = tau_max,i + max|g_i|``) comes to rest within
+``delta = END_STOP_DESIGN_FRACTION * margin`` even without damping::
+
+    K_i = (I_i v_max,i^2 + 2 T_i delta) / delta^2,    D_i = 2 zeta sqrt(K_i I_i)
+
+with ``I_i`` the largest ``M_ii`` over the workspace (``INERTIA_SAFETY`` added) and
+``zeta = END_STOP_DAMPING_RATIO``. For the shipped model with rotor inertia this gives
+K = 9.5e6, 1.0e7, 3.0e6, 3.0e6, 3.4e6, 1.1e7 N*m/rad and D = 2.2e4, 2.3e4, 6.8e3,
+3.3e3, 3.4e3, 6.1e3 N*m*s/rad (joints 1..6). A step that starts or ends beyond a limit
+is redone in ``contact_substeps`` equal substeps, short enough that a joint at ``v_max``
+moves at most ``END_STOP_ENTRY_FRACTION * margin`` per substep and that
+``omega h, (D / I) h <= CONTACT_STEP_ACCURACY`` (7 substeps at 1 kHz with rotor inertia;
+126 without it, the bare wrist being a hundred times lighter). So the overshoot stays
+within ``END_STOP_MARGIN`` (0.5 deg) for impacts at up to ``v_max`` with saturation on
+(tested at 1 kHz with both integrators: at most about 0.21 deg).
+
+Same inputs give bit-identical states (no randomness, no threads).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from kr6_description.model import N_JOINTS, RobotModel, Tool, default_model
+from kr6_description.pinocchio_model import build_pinocchio_model
+from kr6_dynamics.dynamics import (FixedStepIntegrator, FrictionModel,
+                                   InvalidDynamicsInputError, SimulationDivergedError,
+                                   as_vector)
+
+#: Guaranteed maximum overshoot beyond a joint limit (rad): 0.5 deg.
+END_STOP_MARGIN = math.radians(0.5)
+#: Share of the margin the spring alone may use at a full-speed impact.
+END_STOP_DESIGN_FRACTION = 0.75
+#: Share of the margin a joint at v_max may travel in one contact substep.
+END_STOP_ENTRY_FRACTION = 0.2
+#: Damping ratio of the stop at the largest joint inertia.
+END_STOP_DAMPING_RATIO = 0.5
+#: Factor on the sampled inertia and gravity bounds.
+INERTIA_SAFETY = 1.05
+#: Contact substeps keep omega * h and (D / I) * h at or below this.
+CONTACT_STEP_ACCURACY = 0.5
+_SAMPLES = 512
+_SAMPLE_SEED = 6
+
+
+@dataclass(frozen=True)
+class EndStopGains:
+    """End-stop spring-damper per joint and the bounds it was sized from.
+
+    ``stiffness`` K (N*m/rad), ``damping`` D (N*m*s/rad); ``inertia_max`` and
+    ``inertia_min`` (kg*m^2) the largest M_ii and smallest 1 / (M^-1)_ii over the
+    workspace; ``push`` T (N*m) the largest torque pushing into the stop;
+    ``overshoot_bound`` (rad) the undamped energy bound on the overshoot at ``v_max``.
+    """
+
+    stiffness: np.ndarray
+    damping: np.ndarray
+    inertia_max: np.ndarray
+    inertia_min: np.ndarray
+    push: np.ndarray
+    overshoot_bound: np.ndarray
+
+
+def end_stop_gains(model: RobotModel, rotor_inertia: bool = True,
+                   margin: float = END_STOP_MARGIN, gravity: np.ndarray | None = None,
+                   tool: str | Tool | None = None) -> EndStopGains:
+    """Gains sized by the energy rule of the module docstring (deterministic sampling)."""
+    if not (math.isfinite(margin) and margin > 0):
+        raise InvalidDynamicsInputError(f"margin: expected a positive angle (rad), got {margin}")
+    g = as_vector(model.gravity if gravity is None else gravity, "gravity", 3)
+    pin_model = build_pinocchio_model(model, tool, rotor_inertia)
+    pin_model.gravity = pin.Motion(g, np.zeros(3))
+    data = pin_model.createData()
+    rng = np.random.default_rng(_SAMPLE_SEED)
+    samples = np.vstack([np.zeros(N_JOINTS), rng.uniform(model.q_min, model.q_max,
+                                                         (_SAMPLES, N_JOINTS))])
+    inertia_max = np.zeros(N_JOINTS)
+    inertia_min = np.full(N_JOINTS, np.inf)
+    gravity_max = np.zeros(N_JOINTS)
+    for q in samples:
+        M = pin.crba(pin_model, data, q)
+        inertia_max = np.maximum(inertia_max, np.diag(M))
+        inertia_min = np.minimum(inertia_min, 1.0 / np.diag(np.linalg.inv(M)))
+        gravity_max = np.maximum(gravity_max,
+                                 np.abs(pin.computeGeneralizedGravity(pin_model, data, q)))
+    inertia_max *= INERTIA_SAFETY
+    inertia_min /= INERTIA_SAFETY
+    push = model.tau_max + INERTIA_SAFETY * gravity_max
+    delta = END_STOP_DESIGN_FRACTION * margin
+    stiffness = (inertia_max * model.v_max**2 + 2.0 * push * delta) / delta**2
+    damping = 2.0 * END_STOP_DAMPING_RATIO * np.sqrt(stiffness * inertia_max)
+    bound = (push + np.sqrt(push**2 + stiffness * inertia_max * model.v_max**2)) / stiffness
+    for array in (stiffness, damping, inertia_max, inertia_min, push, bound):
+        array.setflags(write=False)
+    return EndStopGains(stiffness=stiffness, damping=damping, inertia_max=inertia_max,
+                        inertia_min=inertia_min, push=push, overshoot_bound=bound)
+
+
+def contact_substeps(gains: EndStopGains, model: RobotModel, dt: float,
+                     margin: float = END_STOP_MARGIN) -> int:
+    """Substeps per step of ``dt`` s while a joint is beyond a limit (rule above)."""
+    h = np.minimum.reduce([
+        CONTACT_STEP_ACCURACY * np.sqrt(gains.inertia_min / gains.stiffness),
+        CONTACT_STEP_ACCURACY * gains.inertia_min / gains.damping,
+        END_STOP_ENTRY_FRACTION * margin / model.v_max,
+    ])
+    return max(1, math.ceil(dt / float(h.min()) - 1e-9))
+
+
+class PhysicsStepper:
+    """State (q, v) of the simulated arm and its fixed physics step (module docstring).
+
+    ``dt`` (s) and ``method`` ('rk4' or 'semi_implicit_euler') are fixed; ``gravity``
+    (base_link, m/s^2, default physical), rotor inertia and friction are chosen once.
+    ``saturate`` clips the commanded torque to ``model.tau_max``; ``end_stops`` turns
+    the spring-damper stops on. Not thread-safe (one scratch buffer set per instance).
+    """
+
+    def __init__(self, model: RobotModel | None = None, tool: str | Tool | None = None,
+                 dt: float = 1e-3, method: str = "rk4", gravity: np.ndarray | None = None,
+                 rotor_inertia: bool = True, friction: bool = True, saturate: bool = True,
+                 end_stops: bool = True, margin: float = END_STOP_MARGIN,
+                 q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
+        self.model = default_model() if model is None else model
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidDynamicsInputError(f"dt: expected a positive step (s), got {dt}")
+        self.dt = float(dt)
+        self._integrator = FixedStepIntegrator(method)
+        self.method = method
+        tool_obj = tool if isinstance(tool, Tool) else self.model.tool(tool)
+        g = as_vector(self.model.gravity if gravity is None else gravity, "gravity", 3)
+        self._pin = build_pinocchio_model(self.model, tool_obj, rotor_inertia)
+        self._pin.gravity = pin.Motion(g, np.zeros(3))
+        self._data = self._pin.createData()
+        self._frame_id = self._pin.getFrameId(self.model.tool_frame)
+        friction_model = FrictionModel.from_model(self.model)
+        self._friction = friction_model if friction and not friction_model.is_zero else None
+        self.saturate = saturate
+        self.end_stops = end_stops
+        self.margin = float(margin)
+        self.gains = end_stop_gains(self.model, rotor_inertia, margin, g, tool_obj)
+        self.contact_substeps = contact_substeps(self.gains, self.model, self.dt, margin)
+        self._q_min = self.model.q_min.tolist()
+        self._q_max = self.model.q_max.tolist()
+        self._k = self.gains.stiffness.tolist()
+        self._d = self.gains.damping.tolist()
+        self._tau_max = np.array(self.model.tau_max)
+        self._tau_min = -self._tau_max
+        self._x = np.zeros(2 * N_JOINTS)
+        self._x_saved = np.empty(2 * N_JOINTS)
+        self._drive = np.zeros(N_JOINTS)
+        self._tau = np.empty(N_JOINTS)
+        self._zero = np.zeros(2 * N_JOINTS)
+        self._wrench: np.ndarray | None = None
+        self._steps = 0
+        self._t0 = 0.0
+        self.reset(np.zeros(N_JOINTS) if q0 is None else q0,
+                   np.zeros(N_JOINTS) if v0 is None else v0)
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s): start time plus steps taken times dt."""
+        return self._t0 + self._steps * self.dt
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint positions (6,) rad (a copy)."""
+        return self._x[:N_JOINTS].copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """Joint velocities (6,) rad/s (a copy)."""
+        return self._x[N_JOINTS:].copy()
+
+    @property
+    def effort(self) -> np.ndarray:
+        """Drive torque (6,) N*m applied in the last step, after saturation (a copy)."""
+        return self._drive.copy()
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
+        """Set the state; with end stops, q must lie within the limits plus the margin."""
+        q = as_vector(q, "q")
+        v = np.zeros(N_JOINTS) if v is None else as_vector(v, "v")
+        if not math.isfinite(t):
+            raise InvalidDynamicsInputError(f"t: expected a finite time (s), got {t}")
+        if self.end_stops:
+            outside = np.flatnonzero((q < self.model.q_min - self.margin)
+                                     | (q > self.model.q_max + self.margin))
+            if outside.size:
+                raise InvalidDynamicsInputError(
+                    f"q: joint {outside[0] + 1} is beyond its limit by more than the "
+                    f"end-stop margin")
+        self._x[:N_JOINTS] = q
+        self._x[N_JOINTS:] = v
+        self._drive[:] = 0.0
+        self._steps = 0
+        self._t0 = float(t)
+
+    def end_stop_torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """End-stop torques (6,) N*m at state (q, v) (zero inside the limits)."""
+        tau = np.zeros(N_JOINTS)
+        self._add_stop_torques(as_vector(q, "q"), as_vector(v, "v"), tau)
+        return tau
+
+    def _beyond_limits(self, q: np.ndarray) -> bool:
+        for q_i, low, high in zip(q.tolist(), self._q_min, self._q_max):
+            if q_i > high or q_i < low:
+                return True
+        return False
+
+    def _add_stop_torques(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
+        for i, (q_i, v_i) in enumerate(zip(q.tolist(), v.tolist())):
+            if q_i > self._q_max[i]:
+                tau[i] += min(-self._k[i] * (q_i - self._q_max[i]) - self._d[i] * v_i, 0.0)
+            elif q_i < self._q_min[i]:
+                tau[i] += max(-self._k[i] * (q_i - self._q_min[i]) - self._d[i] * v_i, 0.0)
+
+    def _drive_torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        tau = self._tau
+        np.copyto(tau, self._drive)
+        if self._friction is not None:
+            tau -= self._friction.torques(v)
+        if self._wrench is not None:
+            J = pin.computeFrameJacobian(self._pin, self._data, q, self._frame_id,
+                                         pin.LOCAL_WORLD_ALIGNED)
+            tau += J.T @ self._wrench
+        return tau
+
+    def _free_accelerations(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return pin.aba(self._pin, self._data, q, v, self._drive_torques(q, v))
+
+    def _contact_accelerations(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        tau = self._drive_torques(q, v)
+        self._add_stop_torques(q, v, tau)
+        return pin.aba(self._pin, self._data, q, v, tau)
+
+    def step(self, tau: np.ndarray, tool_wrench: np.ndarray | None = None) -> None:
+        """Advance one step of ``dt`` holding the drive torque ``tau`` (6,) N*m.
+
+        ``tool_wrench`` [f; n] (N, N*m) is exerted by the environment at the tool0
+        origin, base_link axes, over this step. A step that starts or ends beyond a
+        joint limit is (re)done in ``contact_substeps`` substeps with the stop torques.
+        Raises SimulationDivergedError (state unchanged) if the state does not stay
+        finite.
+        """
+        tau = as_vector(tau, "tau")
+        if self.saturate:
+            np.minimum(tau, self._tau_max, out=self._drive)
+            np.maximum(self._drive, self._tau_min, out=self._drive)
+        else:
+            np.copyto(self._drive, tau)
+        self._wrench = None if tool_wrench is None else as_vector(tool_wrench, "tool_wrench")
+        x = self._x
+        q = x[:N_JOINTS]
+        np.copyto(self._x_saved, x)
+        if not self.end_stops:
+            self._integrator.step(x, self._free_accelerations, self.dt)
+        elif self._beyond_limits(q):
+            self._substeps()
+        else:
+            self._integrator.step(x, self._free_accelerations, self.dt)
+            if self._beyond_limits(q):
+                np.copyto(x, self._x_saved)
+                self._substeps()
+        if x @ self._zero != 0.0:
+            np.copyto(x, self._x_saved)
+            raise SimulationDivergedError(
+                f"step at t = {self.t:.6f} s: state not finite (torque or wrench too large "
+                f"for dt = {self.dt} s?)")
+        self._steps += 1
+
+    def _substeps(self) -> None:
+        h = self.dt / self.contact_substeps
+        for _ in range(self.contact_substeps):
+            self._integrator.step(self._x, self._contact_accelerations, h)
