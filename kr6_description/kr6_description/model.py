@@ -16,6 +16,8 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from kr6_description.poses import UNIT_QUATERNION_TOLERANCE, rotation_from_quaternion
+
 FORMAT = "kr6_robot_parameters/1"
 N_JOINTS = 6
 
@@ -170,16 +172,11 @@ def _tools(tree: Mapping[str, Any]) -> tuple[dict[str, Tool], str]:
         p = _quantity(tree, f"tools.{name}.translation", {"m": 1.0}, (3,))
         quat = _quantity(tree, f"tools.{name}.quaternion_xyzw", {"1": 1.0}, (4,))
         norm = float(np.linalg.norm(quat))
-        if abs(norm - 1.0) > 1e-9:
+        if abs(norm - 1.0) > UNIT_QUATERNION_TOLERANCE:
             raise ParameterFileError(
                 f"tools.{name}.quaternion_xyzw: norm is {norm:.12g}, expected 1")
-        x, y, z, w = quat / norm
         X_FT = np.eye(4)
-        X_FT[:3, :3] = [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
+        X_FT[:3, :3] = rotation_from_quaternion(quat)
         X_FT[:3, 3] = p
         X_FT.setflags(write=False)
         tools[name] = Tool(name=name, X_FT=X_FT)

@@ -16,16 +16,9 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from kr6_description.model import RobotModel, Tool
+from kr6_description.poses import rpy_from_rotation
 
 _LINK_RADIUS = (0.10, 0.075, 0.065, 0.055, 0.045, 0.035)
-
-
-def rpy_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF roll-pitch-yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of a rotation matrix."""
-    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-    if math.hypot(R[0, 0], R[1, 0]) < 1e-12:
-        return math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0
-    return math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])
 
 
 def _rx(angle: float) -> np.ndarray:
@@ -44,7 +37,7 @@ def _num(x: float) -> str:
 
 def _origin(p: np.ndarray, R: np.ndarray) -> str:
     xyz = " ".join(_num(v) for v in p)
-    rpy = " ".join(_num(v) for v in rpy_from_matrix(R))
+    rpy = " ".join(_num(v) for v in rpy_from_rotation(R))
     return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
 
 

@@ -53,7 +53,7 @@ from kr6_kinematics.motion_profile import (ProfileError, calculate, make_input,
 from kr6_kinematics.motion_types import (DEFAULT_DT, ERROR_CODES, MotionPlan,
                                          MotionPlanningError, MotionSegment, PlannedSegment,
                                          SegmentType, deviation_from_paths, path_deviation)
-from kr6_kinematics.poses import InvalidPoseError, check_pose
+from kr6_description.poses import InvalidPoseError, check_pose
 
 __all__ = ["DEFAULT_DT", "ERROR_CODES", "MotionPlan", "MotionPlanner", "MotionPlanningError",
            "MotionSegment", "PlannedSegment", "SegmentType", "path_deviation"]

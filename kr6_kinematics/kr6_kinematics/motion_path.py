@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kr6_kinematics.poses import quaternion_from_rotation
+from kr6_description.poses import quaternion_from_rotation
 
 #: Shorter paths, circle radii, via-point distances and rotations are "zero" (m, rad).
 GEOMETRY_TOLERANCE = 1e-9

@@ -18,7 +18,7 @@ from kr6_kinematics.motion import (DEFAULT_DT, ERROR_CODES, MotionPlan, MotionPl
                                    MotionPlanningError, MotionSegment, SegmentType,
                                    path_deviation)
 from kr6_kinematics.motion_profile import calculate, make_input, make_stop_input, sample
-from kr6_kinematics.poses import rotation_angle, rotation_from_rpy
+from kr6_description.poses import rotation_angle, rotation_from_rpy
 
 #: Relative slack on every joint velocity / acceleration / jerk limit.
 LIMIT_RTOL = 1e-6

@@ -13,8 +13,12 @@ from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Wrench
+from geometry_msgs.msg import Point, Pose, TransformStamped, Wrench
 from sensor_msgs.msg import JointState
+
+from kr6_description.poses import (UNIT_QUATERNION_TOLERANCE, InvalidQuaternionError,
+                                   check_unit_quaternion, pose_from_position_quaternion,
+                                   position_quaternion_from_pose)
 
 N_JOINTS = 6
 
@@ -118,3 +122,54 @@ def seconds_to_time(seconds: float) -> Time:
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return Time(sec=int(sec), nanosec=nanosec)
+
+
+def matrix_from_pose(msg: Pose, norm_tolerance: float = UNIT_QUATERNION_TOLERANCE,
+                     field: str = "pose") -> np.ndarray:
+    """X (4, 4) of a geometry_msgs/Pose (quaternion xyzw, renormalised).
+
+    A NaN/inf or a quaternion whose norm is off 1 by more than ``norm_tolerance`` is an
+    error.
+    """
+    p = np.array([msg.position.x, msg.position.y, msg.position.z])
+    quat = np.array([msg.orientation.x, msg.orientation.y, msg.orientation.z,
+                     msg.orientation.w])
+    if not (np.isfinite(p).all() and np.isfinite(quat).all()):
+        raise MessageConversionError(field, "contains NaN or infinity")
+    try:
+        return pose_from_position_quaternion(p, check_unit_quaternion(quat, norm_tolerance))
+    except InvalidQuaternionError as exc:
+        raise MessageConversionError(f"{field}.orientation", str(exc)) from None
+
+
+def pose_from_matrix(X: np.ndarray) -> Pose:
+    """geometry_msgs/Pose of X (4, 4) (quaternion xyzw with w >= 0)."""
+    p, quat = position_quaternion_from_pose(X)
+    msg = Pose()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in p)
+    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
+     msg.orientation.w) = (float(v) for v in quat)
+    return msg
+
+
+def point_to_array(msg: Point, field: str = "point") -> np.ndarray:
+    """(3,) of a geometry_msgs/Point; NaN/inf is an error."""
+    p = np.array([msg.x, msg.y, msg.z])
+    if not np.isfinite(p).all():
+        raise MessageConversionError(field, "contains NaN or infinity")
+    return p
+
+
+def transform_from_matrix(X: np.ndarray, parent: str, child: str,
+                          stamp: Time | None = None) -> TransformStamped:
+    """TransformStamped ``X_parent_child`` (frame_id parent, child_frame_id child)."""
+    p, quat = position_quaternion_from_pose(X)
+    msg = TransformStamped()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = parent
+    msg.child_frame_id = child
+    t, r = msg.transform.translation, msg.transform.rotation
+    t.x, t.y, t.z = (float(v) for v in p)
+    r.x, r.y, r.z, r.w = (float(v) for v in quat)
+    return msg

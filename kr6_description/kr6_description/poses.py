@@ -1,0 +1,275 @@
+"""Pose conversions used everywhere in kr6: 4x4 homogeneous <-> position + quaternion / RPY.
+
+Conventions (one place, no silent swaps):
+
+* Quaternions are **xyzw** (:data:`QUATERNION_ORDER`), the order of ROS
+  ``geometry_msgs/Quaternion``; returned quaternions are unit and have ``w >= 0``.
+* Roll-pitch-yaw follows the thesis eq. 3.18: ``R = Rz(phi) Ry(theta) Rx(psi)``, i.e.
+  roll ``psi`` about the fixed x axis first, then pitch ``theta`` about fixed y, then yaw
+  ``phi`` about fixed z. Arrays hold ``(roll, pitch, yaw)`` in rad; the inverse is
+  eq. 3.19-3.20 with pitch in [-pi/2, pi/2].
+* Poses are ``X_AB`` (pose of frame B in frame A), shape (..., 4, 4), metres.
+
+Every function accepts a single pose/rotation or a batch with leading dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Component order of every quaternion in kr6.
+QUATERNION_ORDER = "xyzw"
+#: Largest accepted deviation of a quaternion's norm from 1 before it is rejected.
+UNIT_QUATERNION_TOLERANCE = 1e-6
+#: Largest deviation of a pose's rotation from orthonormal (and of its last row) accepted.
+POSE_TOLERANCE = 1e-6
+#: Below this ``|cos(pitch)|`` the RPY extraction is in gimbal lock (roll is set to 0).
+GIMBAL_LOCK_TOLERANCE = 1e-9
+
+
+class InvalidQuaternionError(ValueError):
+    """A quaternion is not finite, has the wrong shape or is not of unit norm."""
+
+
+class InvalidPoseError(ValueError):
+    """A pose is not a finite 4x4 homogeneous transform with an orthonormal rotation."""
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """Distance between two poses: translation (m) and rotation angle (rad).
+
+    Floats for a single pair of poses, arrays of the batch shape otherwise.
+    """
+
+    translation: float | np.ndarray
+    rotation: float | np.ndarray
+
+
+def _as_array(value: np.ndarray, tail: tuple[int, ...], what: str,
+              error: type[ValueError]) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape[array.ndim - len(tail):] != tail or array.ndim < len(tail):
+        raise error(f"{what}: expected shape (..., {', '.join(map(str, tail))}), "
+                    f"got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise error(f"{what}: contains NaN or infinity")
+    return array
+
+
+def _scalar_or_array(value: np.ndarray) -> float | np.ndarray:
+    return float(value) if np.ndim(value) == 0 else value
+
+
+def check_unit_quaternion(quat_xyzw: np.ndarray,
+                          tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
+    """Return the xyzw quaternion(s) (..., 4) renormalised; reject norms off 1 by > ``tol``.
+
+    >>> check_unit_quaternion([0.0, 0.0, 0.0, 1.0])
+    array([0., 0., 0., 1.])
+
+    Raises :class:`InvalidQuaternionError` naming the offending norm.
+    """
+    quat = _as_array(quat_xyzw, (4,), "quaternion_xyzw", InvalidQuaternionError)
+    norm = np.linalg.norm(quat, axis=-1)
+    bad = np.abs(norm - 1.0) > tol
+    if np.any(bad):
+        worst = float(np.ravel(norm)[np.argmax(np.ravel(np.abs(norm - 1.0)))])
+        raise InvalidQuaternionError(
+            f"quaternion_xyzw: norm is {worst:.9g}, expected 1 within {tol:g}")
+    return quat / norm[..., None]
+
+
+def rotation_from_quaternion(quat_xyzw: np.ndarray,
+                             tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4)."""
+    x, y, z, w = np.moveaxis(check_unit_quaternion(quat_xyzw, tol), -1, 0)
+    R = np.empty(x.shape + (3, 3))
+    R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[..., 0, 1] = 2.0 * (x * y - z * w)
+    R[..., 0, 2] = 2.0 * (x * z + y * w)
+    R[..., 1, 0] = 2.0 * (x * y + z * w)
+    R[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[..., 1, 2] = 2.0 * (y * z - x * w)
+    R[..., 2, 0] = 2.0 * (x * z - y * w)
+    R[..., 2, 1] = 2.0 * (y * z + x * w)
+    R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return R
+
+
+def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit xyzw quaternion(s) (..., 4) with ``w >= 0`` of rotation matrices (..., 3, 3).
+
+    Shepperd's method: the largest of ``4w^2, 4x^2, 4y^2, 4z^2`` is taken from the
+    diagonal, the other components from the off-diagonal sums, so it is accurate
+    everywhere (also at 180 degrees).
+
+    >>> quaternion_from_rotation(np.diag([1.0, -1.0, -1.0]))
+    array([1., 0., 0., 0.])
+    """
+    R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], \
+        R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], \
+        R[..., 1, 2] + R[..., 2, 1]
+    squares = np.stack([1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
+                        1.0 - m00 - m11 + m22, 1.0 + m00 + m11 + m22], axis=-1)
+    pick = np.argmax(squares, axis=-1)
+    big = 0.5 * np.sqrt(np.maximum(np.take_along_axis(squares, pick[..., None], -1)[..., 0],
+                                   0.0))
+    quarter = 0.25 / big
+    candidates = np.stack([
+        np.stack([big, s01 * quarter, s02 * quarter, d21 * quarter], axis=-1),
+        np.stack([s01 * quarter, big, s12 * quarter, d02 * quarter], axis=-1),
+        np.stack([s02 * quarter, s12 * quarter, big, d10 * quarter], axis=-1),
+        np.stack([d21 * quarter, d02 * quarter, d10 * quarter, big], axis=-1),
+    ], axis=-2)
+    quat = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :]
+    quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
+    return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+
+
+def pose_from_position_quaternion(p: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and xyzw quaternion(s)."""
+    p = _as_array(p, (3,), "position", InvalidPoseError)
+    R = rotation_from_quaternion(quat_xyzw)
+    shape = np.broadcast_shapes(p.shape[:-1], R.shape[:-2])
+    X = np.zeros(shape + (4, 4))
+    X[..., :3, :3] = R
+    X[..., :3, 3] = p
+    X[..., 3, 3] = 1.0
+    return X
+
+
+def position_quaternion_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position (..., 3) in m, unit xyzw quaternion (..., 4) with w >= 0) of pose(s) X."""
+    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
+    return X[..., :3, 3].copy(), quaternion_from_rotation(X[..., :3, :3])
+
+
+def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (thesis eq. 3.18) of (..., 3) arrays (roll, pitch, yaw).
+
+    >>> np.round(rotation_from_rpy([0.0, 0.0, np.pi / 2]), 12) + 0.0
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    rpy = _as_array(rpy, (3,), "rpy", InvalidPoseError)
+    cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
+    cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
+    cy, sy = np.cos(rpy[..., 2]), np.sin(rpy[..., 2])
+    R = np.empty(rpy.shape[:-1] + (3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+def rpy_from_rotation(R: np.ndarray,
+                      gimbal_tol: float = GIMBAL_LOCK_TOLERANCE) -> np.ndarray:
+    """(roll, pitch, yaw) (..., 3) in rad of rotation matrices (..., 3, 3), thesis eq. 3.19-3.20.
+
+    ``yaw = atan2(r10, r00)``, ``pitch = atan2(-r20, sqrt(r00^2 + r10^2))`` in
+    [-pi/2, pi/2], ``roll = atan2(r21, r22)``. In gimbal lock (``|cos(pitch)| <=
+    gimbal_tol``) only yaw -/+ roll is defined: roll is set to 0 and the whole rotation
+    about z goes into ``yaw = atan2(-r01, r11)``.
+    """
+    R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
+    cos_pitch = np.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2)
+    pitch = np.arctan2(-R[..., 2, 0], cos_pitch)
+    locked = cos_pitch <= gimbal_tol
+    roll = np.where(locked, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
+    yaw = np.where(locked, np.arctan2(-R[..., 0, 1], R[..., 1, 1]),
+                   np.arctan2(R[..., 1, 0], R[..., 0, 0]))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def pose_from_position_rpy(p: np.ndarray, rpy: np.ndarray) -> np.ndarray:
+    """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and (roll, pitch, yaw)."""
+    p = _as_array(p, (3,), "position", InvalidPoseError)
+    R = rotation_from_rpy(rpy)
+    shape = np.broadcast_shapes(p.shape[:-1], R.shape[:-2])
+    X = np.zeros(shape + (4, 4))
+    X[..., :3, :3] = R
+    X[..., :3, 3] = p
+    X[..., 3, 3] = 1.0
+    return X
+
+
+def position_rpy_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position (..., 3) in m, (roll, pitch, yaw) (..., 3) in rad) of pose(s) X."""
+    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
+    return X[..., :3, 3].copy(), rpy_from_rotation(X[..., :3, :3])
+
+
+def invert_pose(X_AB: np.ndarray) -> np.ndarray:
+    """``X_BA = X_AB^-1`` for rigid poses (..., 4, 4): ``[R^T, -R^T p]``."""
+    X_AB = _as_array(X_AB, (4, 4), "pose", InvalidPoseError)
+    R_BA = np.swapaxes(X_AB[..., :3, :3], -1, -2)
+    X_BA = np.zeros_like(X_AB)
+    X_BA[..., :3, :3] = R_BA
+    X_BA[..., :3, 3] = -np.einsum("...ij,...j->...i", R_BA, X_AB[..., :3, 3])
+    X_BA[..., 3, 3] = 1.0
+    return X_BA
+
+
+def rotation_angle(R_1: np.ndarray, R_2: np.ndarray) -> float | np.ndarray:
+    """Angle (rad, in [0, pi]) of the rotation ``R_1^T R_2`` between two orientations.
+
+    Uses ``atan2(|vee(E - E^T)| / 2, (tr E - 1) / 2)`` with ``E = R_1^T R_2``, which is
+    accurate for small angles too (an ``acos`` of the trace alone is not below ~1e-8).
+    """
+    R_1 = _as_array(R_1, (3, 3), "rotation", InvalidPoseError)
+    R_2 = _as_array(R_2, (3, 3), "rotation", InvalidPoseError)
+    E = np.swapaxes(R_1, -1, -2) @ R_2
+    axis = np.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0],
+                     E[..., 1, 0] - E[..., 0, 1]], axis=-1)
+    trace = E[..., 0, 0] + E[..., 1, 1] + E[..., 2, 2]
+    angle = np.arctan2(0.5 * np.linalg.norm(axis, axis=-1), 0.5 * (trace - 1.0))
+    return _scalar_or_array(angle)
+
+
+def pose_error(X_1: np.ndarray, X_2: np.ndarray) -> PoseError:
+    """Translation distance (m) and rotation angle (rad) between poses X_1 and X_2 (..., 4, 4)."""
+    X_1 = _as_array(X_1, (4, 4), "pose", InvalidPoseError)
+    X_2 = _as_array(X_2, (4, 4), "pose", InvalidPoseError)
+    translation = np.linalg.norm(X_1[..., :3, 3] - X_2[..., :3, 3], axis=-1)
+    return PoseError(translation=_scalar_or_array(translation),
+                     rotation=rotation_angle(X_1[..., :3, :3], X_2[..., :3, :3]))
+
+
+def check_pose(X: np.ndarray, tol: float = POSE_TOLERANCE) -> np.ndarray:
+    """Return X (..., 4, 4) as float array if it is a rigid homogeneous transform.
+
+    Raises :class:`InvalidPoseError` when the shape is wrong, an entry is not finite,
+    the last row is not ``[0, 0, 0, 1]`` or ``R^T R`` differs from the identity or
+    ``det R`` from 1 by more than ``tol``.
+    """
+    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
+    if np.any(np.abs(X[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])) > tol):
+        raise InvalidPoseError("pose: last row is not [0, 0, 0, 1]")
+    R = X[..., :3, :3]
+    gram = np.swapaxes(R, -1, -2) @ R
+    if np.any(np.abs(gram - np.eye(3)) > tol) or np.any(np.abs(np.linalg.det(R) - 1.0) > tol):
+        raise InvalidPoseError(f"pose: rotation is not orthonormal within {tol:g}")
+    return X
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Angle(s) wrapped into (-pi, pi] (rad)."""
+    if isinstance(angle, float):
+        wrapped = math.remainder(angle, 2.0 * math.pi)
+        return math.pi if wrapped == -math.pi else wrapped
+    wrapped = np.remainder(np.asarray(angle, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(wrapped == -math.pi, math.pi, wrapped)

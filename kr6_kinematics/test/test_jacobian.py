@@ -1,0 +1,141 @@
+"""Geometric Jacobian against finite differences and Pinocchio; singularities."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from kr6_description import default_model
+from kr6_description.pinocchio_model import build_pinocchio_model
+from kr6_kinematics import Kinematics, SingularityReport
+
+SEED = 5
+N_CONFIGURATIONS = 20
+FD_STEP = 1e-6
+FD_TOL = 1e-6
+PIN_TOL = 1e-12
+SINGULAR_MANIPULABILITY = 1e-12
+FRAMES = ("link_2", "link_3", "link_5", "link_6", "flange", "tool0")
+
+
+def _vee(S: np.ndarray) -> np.ndarray:
+    return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+
+def _finite_difference_jacobian(kin: Kinematics, q: np.ndarray, link: str) -> np.ndarray:
+    J = np.zeros((6, 6))
+    R = kin.forward_kinematics(q, link)[:3, :3]
+    for i in range(6):
+        dq = np.zeros(6)
+        dq[i] = FD_STEP
+        X_plus = kin.forward_kinematics(q + dq, link)
+        X_minus = kin.forward_kinematics(q - dq, link)
+        J[:3, i] = (X_plus[:3, 3] - X_minus[:3, 3]) / (2 * FD_STEP)
+        dR = (X_plus[:3, :3] - X_minus[:3, :3]) / (2 * FD_STEP)
+        J[3:, i] = _vee(dR @ R.T)
+    return J
+
+
+def _random_q(n: int) -> np.ndarray:
+    model = default_model()
+    return np.random.default_rng(SEED).uniform(model.q_min, model.q_max, size=(n, 6))
+
+
+@pytest.mark.parametrize("tool", ["none", "milling_spindle"])
+def test_jacobian_matches_finite_differences(tool):
+    kin = Kinematics(tool=tool)
+    for q in _random_q(N_CONFIGURATIONS):
+        for link in FRAMES:
+            np.testing.assert_allclose(kin.jacobian(q, link),
+                                       _finite_difference_jacobian(kin, q, link),
+                                       atol=FD_TOL, rtol=0, err_msg=link)
+
+
+def test_jacobian_matches_pinocchio():
+    model = default_model()
+    kin = Kinematics(model, "milling_spindle")
+    pin_model = build_pinocchio_model(model, "milling_spindle")
+    data = pin_model.createData()
+    for q in _random_q(N_CONFIGURATIONS):
+        pin.computeJointJacobians(pin_model, data, q)
+        pin.updateFramePlacements(pin_model, data)
+        for link in FRAMES:
+            expected = pin.getFrameJacobian(pin_model, data, pin_model.getFrameId(link),
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            np.testing.assert_allclose(kin.jacobian(q, link), expected, atol=PIN_TOL, rtol=0,
+                                       err_msg=link)
+
+
+def test_base_link_jacobian_is_zero():
+    kin = Kinematics()
+    assert not np.any(kin.jacobian(np.zeros(6), "base_link"))
+
+
+def _shoulder_singular_q(kin: Kinematics) -> np.ndarray:
+    """A configuration with the wrist centre on the A1 axis (from the IK)."""
+    X = np.eye(4)
+    X[:3, 3] = [0.0, 0.0, 1.2 - kin.model.d[5]]
+    solutions = kin.inverse_kinematics(X).solutions
+    assert solutions
+    return solutions[0].q
+
+
+def test_manipulability_vanishes_at_the_singularities():
+    kin = Kinematics()
+    q = np.array([0.3, -0.4, 0.5, 0.7, 0.6, -0.2])
+    assert kin.manipulability(q) > 1e-3
+    wrist = q.copy()
+    wrist[4] = 0.0
+    elbow = q.copy()
+    elbow[2] = kin.elbow_singular_q3[0]
+    folded = q.copy()
+    folded[2] = kin.elbow_singular_q3[1]
+    for singular in (wrist, elbow, folded, _shoulder_singular_q(kin)):
+        assert kin.manipulability(singular) < SINGULAR_MANIPULABILITY
+    J = kin.jacobian(q)
+    assert kin.manipulability(q) == pytest.approx(math.sqrt(np.linalg.det(J @ J.T)))
+
+
+def test_singularity_report():
+    kin = Kinematics()
+    q = np.array([0.3, -0.4, 0.5, 0.7, 0.6, -0.2])
+    report = kin.singularities(q)
+    assert isinstance(report, SingularityReport)
+    assert not report.any
+    assert report.wrist_distance == pytest.approx(0.6)
+    p_W = kin.forward_kinematics(q, "link_5")[:3, 3]
+    assert report.shoulder_distance == pytest.approx(math.hypot(p_W[0], p_W[1]))
+    assert report.elbow_distance == pytest.approx(abs(0.5 - kin.elbow_singular_q3[1]))
+
+    wrist = q.copy()
+    wrist[4] = 0.01
+    report = kin.singularities(wrist)
+    assert report.wrist and not report.elbow and not report.shoulder
+    assert report.wrist_distance == pytest.approx(0.01)
+    assert not kin.singularities(wrist, wrist_threshold=0.005).wrist
+
+    elbow = q.copy()
+    elbow[2] = kin.elbow_singular_q3[0] + 0.02
+    report = kin.singularities(elbow)
+    assert report.elbow and report.elbow_distance == pytest.approx(0.02)
+
+    report = kin.singularities(_shoulder_singular_q(kin))
+    assert report.shoulder and report.shoulder_distance < 1e-9
+
+
+def test_elbow_singular_q3_stretches_the_arm():
+    """At the stretched q3, joint 2 to wrist centre is a2 + hypot(a3, d4)."""
+    kin = Kinematics()
+    model = kin.model
+    stretched, folded = kin.elbow_singular_q3
+    assert model.q_min[2] < stretched < model.q_max[2]
+    reach = model.a[1] + math.hypot(model.a[2], model.d[3])
+    for q3, expected in ((stretched, reach),
+                         (folded, abs(model.a[1] - math.hypot(model.a[2], model.d[3])))):
+        q = np.array([0.0, 0.2, q3, 0.0, 0.0, 0.0])
+        p_2 = kin.forward_kinematics(q, "link_2")[:3, 3]
+        p_W = kin.forward_kinematics(q, "link_5")[:3, 3]
+        assert np.linalg.norm(p_W - p_2) == pytest.approx(expected, abs=1e-12)
