@@ -296,30 +296,45 @@ class MotionServer(Node):
             goal_handle.abort()
             return result
         time.sleep(SETTLE_S)
-        result.max_path_deviation = self._deviation(active)
+        overall, on_path, blend_excess = self._deviation(active)
+        result.max_path_deviation = overall
         if active.stopping:
             result.error_code.val = ErrorCodes.SUCCESS
             result.message = "canceled: stopped within the limits"
             goal_handle.canceled()
             return result
         result.error_code.val = ErrorCodes.SUCCESS
-        result.message = (f"{len(active.plan.segments)} segments in {result.duration:.3f} s, "
-                          f"max path deviation {result.max_path_deviation * 1e3:.3f} mm")
+        result.message = (
+            f"{len(active.plan.segments)} segments in {result.duration:.3f} s; simulated "
+            f"tool0 max deviation {on_path * 1e3:.3f} mm on the programmed path, "
+            f"{overall * 1e3:.3f} mm overall; blends "
+            f"{'within' if blend_excess <= 0 else 'beyond'} their radii "
+            f"(margin {-blend_excess * 1e3:.3f} mm)")
         goal_handle.succeed()
         return result
 
-    def _deviation(self, active: Active) -> float:
-        """Max distance (m) of the simulated tool0 from the programmed path (0 if none)."""
+    def _deviation(self, active: Active) -> tuple[float, float, float]:
+        """Deviation (m) of the simulated tool0 from the programmed path.
+
+        Returns (overall max, max outside blends, max excess over the blend radius
+        inside blends); zeros where there is no programmed Cartesian path.
+        """
         with self._lock:
             t = np.array(active.actual_t)
             q = np.array(active.actual_q)
-        if len(t) == 0 or active.stopping:
-            return 0.0
-        inside = (t >= 0) & (t <= active.plan.duration)
-        if not inside.any():
-            return 0.0
-        d = active.plan.path_deviation(q[inside], t[inside])
-        return float(np.nanmax(d)) if np.isfinite(d).any() else 0.0
+        plan = active.plan
+        inside = (t >= 0) & (t <= plan.duration) if len(t) else np.zeros(0, bool)
+        if active.stopping or not inside.any():
+            return 0.0, 0.0, 0.0
+        t, q = t[inside], q[inside]
+        d = plan.path_deviation(q, t)
+        k = np.clip(np.rint(t / plan.dt).astype(int), 0, len(plan.t) - 1)
+        in_blend = plan.blend[k]
+        radius = np.array([plan.segments[i].blend_radius for i in plan.segment_index[k]])
+
+        def nanmax(x: np.ndarray) -> float:
+            return float(np.nanmax(x)) if np.isfinite(x).any() else 0.0
+        return nanmax(d), nanmax(d[~in_blend]), nanmax(d[in_blend] - radius[in_blend])
 
     def destroy_node(self) -> None:
         self._running = False
