@@ -4,6 +4,7 @@
     ./kr6 ik x y z qx qy qz qw [--all] [--link tool0] [--seed q1..q6]
     ./kr6 id q1..q6 [--velocity v1..v6] [--acceleration a1..a6] [--gravity gx gy gz]
     ./kr6 move ptp q1..q6 | ./kr6 move lin x y z qx qy qz qw | ./kr6 move pose x y z qx qy qz qw
+    ./kr6 move program [FILE]   (default: the thesis's B7 milling program)
     ./kr6 topics [list] | ./kr6 topics echo TOPIC [--count N]
 
 Joint values in rad, positions in m, quaternions xyzw, all in base_link. Every wait is
@@ -139,6 +140,13 @@ def cmd_move(s: Session, args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseStamped
     from kr6_interfaces.action import ExecuteMotion
     from kr6_interfaces.msg import ErrorCodes, MotionSegment
+    if args.kind == "program":
+        from kr6_bringup_scripts.program_runner import run_program
+        from kr6_kinematics.program import load_program
+        program = load_program(args.values[0] if args.values else None)
+        outcome = run_program(s.node, s.executor, program, args.motion_timeout)
+        print(f"{program.name}: error_code {outcome.error_code}: {outcome.message}")
+        return 0 if outcome.ok else 1
     if args.kind == "pose":
         pub = s.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
         msg = PoseStamped(pose=_pose(_floats(args.values, 7, "move pose")))
@@ -239,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--acceleration", nargs=6)
     p.add_argument("--gravity", nargs=3)
     p = sub.add_parser("move", help="move the robot (needs motion_server and sim_robot)")
-    p.add_argument("kind", choices=["ptp", "lin", "pose"])
+    p.add_argument("kind", choices=["ptp", "lin", "pose", "program"])
     p.add_argument("values", nargs="*")
     p.add_argument("--scaling", type=float, default=0.5)
     p.add_argument("--motion-timeout", type=float, default=60.0)

@@ -74,6 +74,13 @@ def check_unit_quaternion(quat_xyzw: np.ndarray,
     Raises :class:`InvalidQuaternionError` naming the offending norm.
     """
     quat = _as_array(quat_xyzw, (4,), "quaternion_xyzw", InvalidQuaternionError)
+    if quat.ndim == 1:
+        x, y, z, w = quat.tolist()
+        norm1 = math.sqrt(x * x + y * y + z * z + w * w)
+        if abs(norm1 - 1.0) > tol:
+            raise InvalidQuaternionError(
+                f"quaternion_xyzw: norm is {norm1:.9g}, expected 1 within {tol:g}")
+        return quat / norm1
     norm = np.linalg.norm(quat, axis=-1)
     bad = np.abs(norm - 1.0) > tol
     if np.any(bad):
@@ -86,7 +93,10 @@ def check_unit_quaternion(quat_xyzw: np.ndarray,
 def rotation_from_quaternion(quat_xyzw: np.ndarray,
                              tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
     """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4)."""
-    x, y, z, w = np.moveaxis(check_unit_quaternion(quat_xyzw, tol), -1, 0)
+    quat = check_unit_quaternion(quat_xyzw, tol)
+    if quat.ndim == 1:
+        return np.array(_rotation_scalar(*quat.tolist()))
+    x, y, z, w = np.moveaxis(quat, -1, 0)
     R = np.empty(x.shape + (3, 3))
     R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
     R[..., 0, 1] = 2.0 * (x * y - z * w)
@@ -111,6 +121,8 @@ def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     array([1., 0., 0., 0.])
     """
     R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
+    if R.ndim == 2:
+        return np.array(_quaternion_scalar(R.tolist()))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], \
         R[..., 1, 0] - R[..., 0, 1]
@@ -131,6 +143,35 @@ def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     quat = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :]
     quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
     return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+
+
+def _rotation_scalar(x: float, y: float, z: float, w: float) -> list[list[float]]:
+    """Rotation of one unit xyzw quaternion as Python floats (the single-pose fast path)."""
+    return [[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]]
+
+
+def _quaternion_scalar(R: list[list[float]]) -> tuple[float, float, float, float]:
+    """Shepperd's method on one rotation as Python floats (the single-pose fast path)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R
+    squares = (1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22,
+               1.0 + m00 + m11 + m22)
+    pick = max(range(4), key=squares.__getitem__)
+    big = 0.5 * math.sqrt(max(squares[pick], 0.0))
+    k = 0.25 / big
+    if pick == 0:
+        x, y, z, w = big, (m01 + m10) * k, (m02 + m20) * k, (m21 - m12) * k
+    elif pick == 1:
+        x, y, z, w = (m01 + m10) * k, big, (m12 + m21) * k, (m02 - m20) * k
+    elif pick == 2:
+        x, y, z, w = (m02 + m20) * k, (m12 + m21) * k, big, (m10 - m01) * k
+    else:
+        x, y, z, w = (m21 - m12) * k, (m02 - m20) * k, (m10 - m01) * k, big
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
 
 
 def pose_from_position_quaternion(p: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:

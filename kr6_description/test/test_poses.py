@@ -161,3 +161,17 @@ def test_wrap_angle():
 def test_docstring_examples():
     failures, tried = doctest.testmod(poses, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert tried >= 3 and failures == 0
+
+
+def test_single_pose_fast_paths_equal_the_batched_ones():
+    rng = np.random.default_rng(SEED + 1)
+    quats = rng.normal(size=(500, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    quats[:4] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    R_batch = poses.rotation_from_quaternion(quats)
+    q_batch = poses.quaternion_from_rotation(R_batch)
+    for k in range(len(quats)):
+        np.testing.assert_allclose(poses.rotation_from_quaternion(quats[k]), R_batch[k],
+                                   atol=1e-15)
+        np.testing.assert_allclose(poses.quaternion_from_rotation(R_batch[k]), q_batch[k],
+                                   atol=1e-15)

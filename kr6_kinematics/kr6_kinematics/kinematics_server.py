@@ -93,7 +93,7 @@ def compute_ik(kin: Kinematics, req: GetPositionIK.Request,
         result = kin.inverse_kinematics(X, seed, link, req.include_out_of_limits)
     except UnknownLinkError as exc:
         raise RequestError(ErrorCodes.INVALID_LINK_NAME, str(exc)) from None
-    res.solutions = [IKSolution(positions=s.q.tolist(), within_limits=s.within_limits,
+    res.solutions = [IKSolution(positions=s.q, within_limits=s.within_limits,
                                 branch=s.branch, distance_to_seed=s.distance_to_seed)
                      for s in result.solutions]
     if not result.ok:
