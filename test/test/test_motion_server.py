@@ -1,0 +1,181 @@
+"""System tests: sim_robot + kinematics_server + motion_server, driven over DDS."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Pose, PoseStamped
+from rclpy.action import ActionClient
+from sensor_msgs.msg import JointState
+
+from kr6_description.poses import rotation_angle
+from kr6_description.ros import names, qos
+from kr6_description.ros.conversions import matrix_from_pose, pose_from_matrix
+from kr6_interfaces.action import ExecuteMotion
+from kr6_interfaces.msg import ErrorCodes, MotionSegment
+from kr6_kinematics.kinematics import Kinematics
+
+START_TIMEOUT_S = 30.0
+MOTION_TIMEOUT_S = 30.0
+SETTLE_POSITION_TOL_M = 0.5e-3
+SETTLE_ROTATION_TOL_RAD = 1e-3
+FINE_PATH_TOL_M = 1e-3
+STILL_TOL_RAD = 1e-4
+STALL_S = 0.08
+
+
+class Stack:
+    def __init__(self, ros) -> None:
+        self.ros = ros
+        self.procs = {name: ros.start(name) for name in
+                      ("sim_robot", "kinematics_server", "motion_server")}
+        self.kin = Kinematics()
+        self.states: list[JointState] = []
+        ros.node.create_subscription(JointState, names.JOINT_STATES, self.states.append,
+                                     qos.STATE)
+        self.goal_pub = ros.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
+        self.action = ActionClient(ros.node, ExecuteMotion, names.EXECUTE_MOTION)
+        ok = ros.spin_until(lambda: self.action.server_is_ready() and len(self.states) > 10
+                            and self.goal_pub.get_subscription_count() > 0
+                            or any(not p.alive() for p in self.procs.values()),
+                            START_TIMEOUT_S)
+        assert ok and all(p.alive() for p in self.procs.values()), self.logs()
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {n}\n{p.tail()}" for n, p in self.procs.items())
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self.states[-1].position)
+
+    def tool0(self) -> np.ndarray:
+        return self.kin.forward_kinematics(self.q)
+
+    def send(self, segments: list[MotionSegment]):
+        future = self.action.send_goal_async(ExecuteMotion.Goal(segments=segments))
+        assert self.ros.spin_until(future.done, 10.0)
+        handle = future.result()
+        assert handle.accepted
+        return handle
+
+    def run(self, segments: list[MotionSegment]) -> ExecuteMotion.Result:
+        handle = self.send(segments)
+        result = handle.get_result_async()
+        assert self.ros.spin_until(result.done, MOTION_TIMEOUT_S), self.logs()
+        return result.result().result
+
+
+@pytest.fixture
+def stack(ros):
+    s = Stack(ros)
+    yield s
+    assert all(p.alive() for p in s.procs.values()), s.logs()
+
+
+def _target(stack: Stack, dp, q=None) -> np.ndarray:
+    X = stack.kin.forward_kinematics(stack.q if q is None else q).copy()
+    X[:3, 3] += dp
+    return X
+
+
+def _lin(X: np.ndarray, **kw) -> MotionSegment:
+    return MotionSegment(type=MotionSegment.LIN, pose=pose_from_matrix(X), **kw)
+
+
+def test_goal_pose_moves_the_simulated_tool_there(stack):
+    X_goal = _target(stack, [0.1, -0.15, -0.1])
+    msg = PoseStamped(pose=pose_from_matrix(X_goal))
+    msg.header.frame_id = "base_link"
+    stack.goal_pub.publish(msg)
+    stack.ros.spin_for(4.0)
+    X = stack.tool0()
+    assert np.linalg.norm(X[:3, 3] - X_goal[:3, 3]) <= SETTLE_POSITION_TOL_M, stack.logs()
+    assert rotation_angle(X[:3, :3], X_goal[:3, :3]) <= SETTLE_ROTATION_TOL_RAD
+
+
+def test_lin_program_on_the_simulated_robot_stays_on_the_path(stack):
+    X0 = stack.tool0()
+    X1 = _target(stack, [0.0, 0.2, -0.15])
+    X2 = _target(stack, [0.15, 0.2, -0.15])
+    result = stack.run([_lin(X1), _lin(X2, blend_radius=0.0), _lin(X0)])
+    assert result.error_code.val == ErrorCodes.SUCCESS, result.message
+    assert 0 < result.max_path_deviation <= FINE_PATH_TOL_M, result.message
+    assert result.duration > 0
+
+
+def test_a_stall_of_the_streamer_delays_but_does_not_bend_the_path(stack):
+    X1 = _target(stack, [0.0, -0.3, 0.0])
+    handle = stack.send([_lin(X1, cartesian_velocity=0.5)])
+    stack.ros.spin_for(0.25)
+    pid = stack.procs["motion_server"].pid
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(STALL_S)
+    os.kill(pid, signal.SIGCONT)
+    future = handle.get_result_async()
+    assert stack.ros.spin_until(future.done, MOTION_TIMEOUT_S)
+    result = future.result().result
+    assert result.error_code.val == ErrorCodes.SUCCESS, result.message
+    assert result.max_path_deviation <= FINE_PATH_TOL_M, result.message
+
+
+def test_rejected_goals_leave_the_robot_still(stack):
+    q_before = stack.q
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 1.0]
+    bad_quat = Pose()
+    bad_quat.orientation.w = 1.1
+    cases = {
+        ErrorCodes.NO_IK_SOLUTION: [MotionSegment(type=MotionSegment.PTP,
+                                                  pose=pose_from_matrix(far))],
+        ErrorCodes.JOINT_LIMITS_VIOLATED: [MotionSegment(type=MotionSegment.PTP,
+                                                         joint_target=[0, 0, 3.0, 0, 0, 0])],
+        ErrorCodes.INVALID_GOAL: [MotionSegment(type=MotionSegment.LIN, pose=bad_quat)],
+    }
+    for code, segments in cases.items():
+        result = stack.run(segments)
+        assert result.error_code.val == code, result.message
+        assert result.message
+    unknown = MotionSegment()
+    unknown.type = 7
+    assert stack.run([unknown]).error_code.val == ErrorCodes.INVALID_GOAL
+    stack.ros.spin_for(0.3)
+    np.testing.assert_allclose(stack.q, q_before, atol=STILL_TOL_RAD)
+    v = np.array(stack.states[-1].velocity)
+    assert np.max(np.abs(v)) < STILL_TOL_RAD
+
+
+def test_cancel_decelerates_to_a_stop(stack):
+    q_goal = stack.q + np.array([1.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    handle = stack.send([MotionSegment(type=MotionSegment.PTP, joint_target=q_goal.tolist(),
+                                       velocity_scaling=0.5)])
+    stack.ros.spin_for(0.5)
+    cancel = handle.cancel_goal_async()
+    assert stack.ros.spin_until(cancel.done, 5.0)
+    future = handle.get_result_async()
+    assert stack.ros.spin_until(future.done, MOTION_TIMEOUT_S)
+    assert "canceled" in future.result().result.message
+    stack.ros.spin_for(0.5)
+    assert abs(stack.q[0] - q_goal[0]) > 0.1
+    assert np.max(np.abs(stack.states[-1].velocity)) < 1e-2
+
+
+def test_goal_pose_preempts_a_running_goal_smoothly(stack):
+    X_far = _target(stack, [0.0, -0.3, -0.2])
+    handle = stack.send([_lin(X_far, cartesian_velocity=0.3)])
+    stack.ros.spin_for(0.4)
+    X_new = _target(stack, [0.1, 0.1, 0.0])
+    msg = PoseStamped(pose=pose_from_matrix(X_new))
+    stack.goal_pub.publish(msg)
+    future = handle.get_result_async()
+    assert stack.ros.spin_until(future.done, MOTION_TIMEOUT_S)
+    assert "preempted" in future.result().result.message
+    stack.ros.spin_for(3.5)
+    X = stack.tool0()
+    assert np.linalg.norm(X[:3, 3] - X_new[:3, 3]) <= SETTLE_POSITION_TOL_M
+    v = np.array([m.velocity for m in stack.states[-600:]])
+    assert np.max(np.abs(np.diff(v, axis=0))) < 0.1, "velocity jump at the preemption"
+    assert matrix_from_pose(msg.pose).shape == (4, 4)
