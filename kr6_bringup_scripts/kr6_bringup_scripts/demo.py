@@ -71,7 +71,8 @@ def _outside_node_requests(session, tool: str, report: list[str]) -> list[str]:
     node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
     pub = node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
     kin = Kinematics(tool=tool)
-    session.executor.spin_once(timeout_sec=0.5)
+    from kr6_description.ros.client import spin_until
+    spin_until(executor, lambda: bool(states) and pub.get_subscription_count() > 0, 10.0)
     for dp in ([0.0, 0.0, 0.15], [-0.1, 0.2, 0.0], [0.1, -0.2, -0.05]):
         if not states:
             failures.append("no /joint_states")

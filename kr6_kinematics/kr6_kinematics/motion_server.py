@@ -46,6 +46,7 @@ from kr6_interfaces.msg import MotionSegment as MotionSegmentMsg
 from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.motion import (MotionPlan, MotionPlanner, MotionPlanningError,
                                    MotionSegment, SegmentType)
+from kr6_kinematics.motion_types import deviation_from_paths
 
 ERROR_CODE_VALUES = {"INVALID_GOAL": ErrorCodes.INVALID_GOAL,
                      "NO_IK_SOLUTION": ErrorCodes.NO_IK_SOLUTION,
@@ -55,6 +56,10 @@ FEEDBACK_PERIOD_S = 0.04
 SETTLE_S = 0.3
 #: Joint states older than this are not a valid start state for planning (s).
 STATE_MAX_AGE_S = 0.5
+#: How long a goal waits for the first joint states after start-up (s).
+STATE_WAIT_S = 5.0
+#: Joint states are compared with the plan this far back from their matched time (s).
+MATCH_WINDOW_S = 0.3
 
 
 def segment_from_msg(msg: MotionSegmentMsg, k: int) -> MotionSegment:
@@ -108,7 +113,7 @@ class MotionServer(Node):
         rate = self.declare_parameter("stream_rate", 250.0, ParameterDescriptor(
             description="Setpoint rate (Hz)", read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=10.0, to_value=2000.0)])).value
-        self._robot_delay = self.declare_parameter("robot_delay", 0.02, ParameterDescriptor(
+        self._robot_delay = self.declare_parameter("robot_delay", 0.1, ParameterDescriptor(
             description="sim_robot's setpoint_delay (s): the robot plays setpoints this "
                         "far behind their stamps", read_only=True)).value
         self._kin = Kinematics(tool=tool or None)
@@ -246,8 +251,16 @@ class MotionServer(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
+    def _wait_for_state(self) -> None:
+        """Bounded wait for fresh joint states (discovery right after start-up)."""
+        deadline = time.monotonic() + STATE_WAIT_S
+        while time.monotonic() < deadline and (
+                self._state is None or time.monotonic() - self._state[0] > STATE_MAX_AGE_S):
+            time.sleep(0.02)
+
     def _execute(self, goal_handle) -> ExecuteMotion.Result:
         result = ExecuteMotion.Result()
+        self._wait_for_state()
         try:
             segments = [segment_from_msg(s, k) for k, s in enumerate(goal_handle.request.segments)]
             with self._lock:
@@ -316,21 +329,30 @@ class MotionServer(Node):
     def _deviation(self, active: Active) -> tuple[float, float, float]:
         """Deviation (m) of the simulated tool0 from the programmed path.
 
-        Returns (overall max, max outside blends, max excess over the blend radius
-        inside blends); zeros where there is no programmed Cartesian path.
+        Each joint state is matched to the plan at its stamp minus the robot's playback
+        delay; since a host stall can delay the robot further, it is compared with every
+        segment planned within ``MATCH_WINDOW_S`` before that time and the nearest path
+        counts. Returns (overall max, max outside blends, max excess over the blend
+        radius inside blends); zeros where no Cartesian path is programmed.
         """
         with self._lock:
             t = np.array(active.actual_t)
             q = np.array(active.actual_q)
         plan = active.plan
-        inside = (t >= 0) & (t <= plan.duration) if len(t) else np.zeros(0, bool)
+        inside = (t >= 0) & (t <= plan.duration + MATCH_WINDOW_S) if len(t) \
+            else np.zeros(0, bool)
         if active.stopping or not inside.any():
             return 0.0, 0.0, 0.0
         t, q = t[inside], q[inside]
-        d = plan.path_deviation(q, t)
-        k = np.clip(np.rint(t / plan.dt).astype(int), 0, len(plan.t) - 1)
-        in_blend = plan.blend[k]
-        radius = np.array([plan.segments[i].blend_radius for i in plan.segment_index[k]])
+        n = len(plan.t) - 1
+        candidates = [np.clip(np.rint((t - lag) / plan.dt).astype(int), 0, n)
+                      for lag in np.arange(0.0, MATCH_WINDOW_S + 1e-9, 0.02)]
+        d = np.fmin.reduce([deviation_from_paths(plan.kinematics, plan.paths,
+                                                 plan.segment_index[k], plan.blend[k], q)
+                            for k in candidates])
+        in_blend = np.any([plan.blend[k] for k in candidates], axis=0)
+        radius = np.max([[plan.segments[i].blend_radius for i in plan.segment_index[k]]
+                         for k in candidates], axis=0)
 
         def nanmax(x: np.ndarray) -> float:
             return float(np.nanmax(x)) if np.isfinite(x).any() else 0.0
