@@ -1,0 +1,113 @@
+"""``./kr6 bench motion``: planning time, streaming jitter, goal pose → first setpoint.
+
+Prints the core figures of :mod:`bench_motion_core` (planning time per PTP / LIN / CIRC
+segment, ruckig's own calculate as the baseline), then with the whole stack running
+(sim_robot, kinematics_server, motion_server, dynamics_server, recorder): the period of
+/kr6/joint_setpoint at a subscriber and of its stamps over ``--stream-seconds`` of
+continuous motion (target: p50 within 1 % of 4 ms), and the latency from publishing a
+goal pose to the first setpoint of its motion (target <= 10 ms p50).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+
+from bench_motion_core import run_core
+from kr6_description.ros import names, qos
+from kr6_description.ros.client import spin_until
+from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
+from kr6_kinematics.kinematics import Kinematics
+from ros_bench import bench_session, verdict
+
+NOMINAL_PERIOD_S = 0.004
+GOALS = 40
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stream-seconds", type=float, default=60.0)
+    args = parser.parse_args()
+    print("== motion core ==")
+    run_core()
+    with bench_session() as session:
+        node, executor = session.node, session.executor
+        bag = Path(tempfile.mkdtemp(prefix="kr6-bench-motion-")) / "stack.mcap"
+        procs = [session.start_node(n) for n in ("sim_robot", "kinematics_server",
+                                                 "dynamics_server", "motion_server")]
+        from kr6_bringup_scripts.processes import NodeProcess, node_command
+        recorder = NodeProcess.start("kr6_record", node_command("kr6_record", args=[str(bag)]),
+                                     session.env, session.log_dir)
+        session.processes.append(recorder)
+        states: list[JointState] = []
+        arrivals: list[tuple[float, float]] = []
+        node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
+        node.create_subscription(
+            JointState, names.JOINT_SETPOINT,
+            lambda m: arrivals.append((time.time(), time_to_seconds(m.header.stamp))),
+            qos.STATE)
+        goal_pub = node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
+        ready = spin_until(executor, lambda: bool(states) and goal_pub.get_subscription_count()
+                           > 0, 30.0)
+        if not ready:
+            raise SystemExit("stack did not come up:\n" + "\n".join(p.tail() for p in procs))
+        kin = Kinematics()
+        X_home = kin.forward_kinematics(np.array(states[-1].position)).copy()
+
+        def goal(offset: np.ndarray) -> PoseStamped:
+            X = X_home.copy()
+            X[:3, 3] += offset
+            msg = PoseStamped(pose=pose_from_matrix(X))
+            msg.header.frame_id = "base_link"
+            return msg
+
+        print("\n== goal pose -> first setpoint ==")
+        latencies = []
+        for k in range(GOALS):
+            offset = np.array([0.0, 0.15 if k % 2 else -0.15, 0.0])
+            spin_until(executor, lambda: not arrivals or time.time() - arrivals[-1][0] > 0.15,
+                       5.0)
+            arrivals.clear()
+            sent = time.time()
+            goal_pub.publish(goal(offset))
+            if spin_until(executor, lambda: any(a[0] >= sent for a in arrivals), 1.0):
+                latencies.append(min(a[0] for a in arrivals if a[0] >= sent) - sent)
+        lat = np.array(latencies)
+        print(f"goal pose -> first setpoint at a subscriber: p50 {np.median(lat) * 1e3:.2f} ms, "
+              f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms over {len(lat)} goals "
+              f"(target p50 <= 10 ms) {verdict(np.median(lat) <= 0.010)}")
+
+        print(f"\n== streaming at 250 Hz for {args.stream_seconds:.0f} s, whole stack "
+              f"running and recording ==")
+        arrivals.clear()
+        end = time.monotonic() + args.stream_seconds
+        k = 0
+        while time.monotonic() < end:
+            goal_pub.publish(goal(np.array([0.0, 0.25 if k % 2 else -0.25, 0.05])))
+            k += 1
+            spin_until(executor, lambda: False, 0.9)
+        rx = np.array([a[0] for a in arrivals])
+        stamps = np.array([a[1] for a in arrivals])
+        d_rx, d_st = np.diff(rx), np.diff(stamps)
+        d_rx, d_st = d_rx[d_st < 0.1], d_st[d_st < 0.1]
+        p50 = float(np.median(d_rx))
+        print(f"setpoints received: {len(rx)}; period at the subscriber p50 {p50 * 1e3:.3f} ms, "
+              f"p99 {np.percentile(d_rx, 99) * 1e3:.3f} ms, max {d_rx.max() * 1e3:.1f} ms "
+              f"(target p50 within 1 % of 4 ms) {verdict(abs(p50 - NOMINAL_PERIOD_S) <= 4e-5)}")
+        print(f"setpoint stamps: period p50 {np.median(d_st) * 1e3:.3f} ms, max "
+              f"{d_st.max() * 1e3:.3f} ms (absolute-time schedule: no tick skipped "
+              f"{verdict(d_st.max() < 1.5 * NOMINAL_PERIOD_S)})")
+        late = d_rx > 0.010
+        print(f"host stalls seen by the subscriber (> 10 ms gaps): {int(late.sum())}, "
+              f"caught up by absolute-time scheduling")
+        recorder.stop()
+
+
+if __name__ == "__main__":
+    main()

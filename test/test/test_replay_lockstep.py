@@ -1,0 +1,76 @@
+"""System test: a recorded /kr6/effort_command replayed into a fresh lock-step sim_robot
+reproduces the recorded /joint_states (bit for bit)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from kr6_description.ros import names, qos
+from kr6_dynamics.dynamics import Dynamics
+
+COMMANDS = 200
+START_TIMEOUT_S = 30.0
+REPLAY_TIMEOUT_S = 60.0
+Q_START = np.array([0.0, 0.0, 0.0, 0.0, math.pi / 2, 0.0])
+
+
+def _wait_sim(ros, proc, pub) -> None:
+    ok = ros.spin_until(lambda: (pub is None or pub.get_subscription_count() > 0) and
+                        ros.node.count_publishers(names.JOINT_STATES) > 0 or not proc.alive(),
+                        START_TIMEOUT_S)
+    assert ok and proc.alive(), proc.tail()
+    ros.spin_for(0.5)
+
+
+def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
+    bag = tmp_path / "lockstep.mcap"
+    sim = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
+    recorder = ros.start("kr6_record", args=[str(bag), "--no-tf", "--topics",
+                                              names.EFFORT_COMMAND, names.JOINT_STATES])
+    states: list[JointState] = []
+    ros.node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
+    pub = ros.node.create_publisher(Float64MultiArray, names.EFFORT_COMMAND, qos.COMMAND)
+    _wait_sim(ros, sim, pub)
+    assert ros.spin_until(lambda: "recording " + names.EFFORT_COMMAND in recorder.tail(50)
+                          and "recording " + names.JOINT_STATES in recorder.tail(50),
+                          START_TIMEOUT_S), recorder.tail()
+    rng = np.random.default_rng(42)
+    g = Dynamics().gravity_torques(Q_START)
+    states.clear()
+    for _ in range(COMMANDS):
+        n = len(states)
+        pub.publish(Float64MultiArray(data=(g + rng.normal(0.0, 30.0, 6)).tolist()))
+        assert ros.spin_until(lambda: len(states) > n, 5.0), sim.tail()
+    ros.spin_for(1.0)
+    recorder.stop()
+    sim.stop()
+    original = [(tuple(m.position), tuple(m.velocity), tuple(m.effort)) for m in states]
+
+    with open(bag, "rb") as stream:
+        decoded = [(channel.topic, msg) for _s, channel, _m, msg in make_reader(
+            stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    recorded = [msg for topic, msg in decoded if topic == names.JOINT_STATES]
+    commands = [msg for topic, msg in decoded if topic == names.EFFORT_COMMAND]
+    assert len(commands) == COMMANDS
+    recorded_states = [(tuple(m.position), tuple(m.velocity), tuple(m.effort))
+                       for m in recorded][-COMMANDS:]
+    assert recorded_states == original
+
+    fresh = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
+    replayed: list[JointState] = []
+    ros.node.create_subscription(JointState, names.JOINT_STATES, replayed.append, qos.STATE)
+    _wait_sim(ros, fresh, None)
+    replayed.clear()
+    player = ros.start("kr6_replay", args=[str(bag), "--topics", names.EFFORT_COMMAND,
+                                           "--wait-for-subscribers", "20"])
+    assert ros.spin_until(lambda: len(replayed) >= COMMANDS or not fresh.alive(),
+                          REPLAY_TIMEOUT_S), player.tail() + fresh.tail()
+    ros.spin_for(0.5)
+    again = [(tuple(m.position), tuple(m.velocity), tuple(m.effort)) for m in replayed]
+    assert again == original
