@@ -37,6 +37,8 @@ class ProgramOutcome:
     duration: float
     max_path_deviation: float
     feedback_count: int
+    max_deviation_on_path: float = 0.0
+    max_blend_excess: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -87,7 +89,8 @@ def run_program(node, executor, program: Program,
                                   len(feedback))
         result = result_future.result().result
         return ProgramOutcome(len(goal.segments), result.error_code.val, result.message,
-                              result.duration, result.max_path_deviation, len(feedback))
+                              result.duration, result.max_path_deviation, len(feedback),
+                              result.max_deviation_on_path, result.max_blend_excess)
     finally:
         client.destroy()
 

@@ -178,6 +178,11 @@ class FixedStepIntegrator:
     ``rk4``: classical 4th-order Runge-Kutta. ``semi_implicit_euler`` (symplectic Euler):
     ``v1 = v0 + h f(q0, v0)``, ``q1 = q0 + h v1``. Stage buffers are preallocated; ``f``
     gets read-only use of views of the state and returns a new (size,) array.
+
+    Hot path: :meth:`bind` resolves every view once and returns ``step(h)`` for one state
+    array and one ``f``; RK4 stage i lives in one row ``[q_i; v_i; a_i]`` (3 * size,) so
+    that its state ``[q_i; v_i]`` and its derivative ``k_i = [v_i; a_i]`` are both
+    contiguous views (no copying between stages).
     """
 
     def __init__(self, method: str = "rk4", size: int = N_JOINTS) -> None:
@@ -186,38 +191,61 @@ class FixedStepIntegrator:
                 f"method: '{method}' is not one of {', '.join(INTEGRATION_METHODS)}")
         self.method = method
         self._n = size
-        self._k1, self._k2, self._k3, self._k4, self._xs = (np.empty(2 * size)
-                                                           for _ in range(5))
+        self._rows = np.empty((4, 3 * size))
+        self._tmp = np.empty(size)
+        self._bound: tuple[np.ndarray, Callable, Callable[[float], None]] | None = None
 
     def step(self, x: np.ndarray, f: Callable[[np.ndarray, np.ndarray], np.ndarray],
              h: float) -> None:
         """Advance ``x = [q; v]`` (2 * size,) by ``h`` seconds, in place."""
+        bound = self._bound
+        if bound is None or bound[0] is not x or bound[1] is not f:
+            bound = self._bound = (x, f, self.bind(x, f))
+        bound[2](h)
+
+    def bind(self, x: np.ndarray, f: Callable[[np.ndarray, np.ndarray], np.ndarray]
+             ) -> Callable[[float], None]:
+        """``step(h)``: :meth:`step` of this ``x`` under this ``f``, views resolved once.
+
+        Shares the stage buffers of this instance: use one bound function at a time.
+        """
         n = self._n
+        xq, xv, tmp = x[:n], x[n:], self._tmp
+        add, multiply = np.add, np.multiply
         if self.method == "semi_implicit_euler":
-            x[n:] += h * f(x[:n], x[n:])
-            x[:n] += h * x[n:]
-            return
-        k1, k2, k3, k4, xs = self._k1, self._k2, self._k3, self._k4, self._xs
-        k1[:n] = x[n:]
-        k1[n:] = f(x[:n], x[n:])
-        np.multiply(k1, 0.5 * h, xs)
-        xs += x
-        k2[:n] = xs[n:]
-        k2[n:] = f(xs[:n], xs[n:])
-        np.multiply(k2, 0.5 * h, xs)
-        xs += x
-        k3[:n] = xs[n:]
-        k3[n:] = f(xs[:n], xs[n:])
-        np.multiply(k3, h, xs)
-        xs += x
-        k4[:n] = xs[n:]
-        k4[n:] = f(xs[:n], xs[n:])
-        k2 += k3
-        k2 *= 2.0
-        k2 += k1
-        k2 += k4
-        k2 *= h / 6.0
-        x += k2
+            def semi_implicit_euler(h: float) -> None:
+                multiply(f(xq, xv), h, out=tmp)
+                add(xv, tmp, out=xv)
+                multiply(xv, h, out=tmp)
+                add(xq, tmp, out=xq)
+            return semi_implicit_euler
+        rows = self._rows
+        v1, a1 = rows[0, n:2 * n], rows[0, 2 * n:]
+        s2, s3, s4 = (row[:2 * n] for row in rows[1:])
+        (q2, v2, a2), (q3, v3, a3), (q4, v4, a4) = (
+            (row[:n], row[n:2 * n], row[2 * n:]) for row in rows[1:])
+        k1, k2, k3, k4 = (row[n:] for row in rows)
+        copyto = np.copyto
+
+        def rk4(h: float) -> None:
+            copyto(v1, xv)
+            copyto(a1, f(xq, xv))
+            multiply(k1, 0.5 * h, out=s2)
+            add(s2, x, out=s2)
+            copyto(a2, f(q2, v2))
+            multiply(k2, 0.5 * h, out=s3)
+            add(s3, x, out=s3)
+            copyto(a3, f(q3, v3))
+            multiply(k3, h, out=s4)
+            add(s4, x, out=s4)
+            copyto(a4, f(q4, v4))
+            add(k2, k3, out=k2)
+            multiply(k2, 2.0, out=k2)
+            add(k2, k1, out=k2)
+            add(k2, k4, out=k2)
+            multiply(k2, h / 6.0, out=k2)
+            add(x, k2, out=x)
+        return rk4
 
 
 class Dynamics:
@@ -400,6 +428,32 @@ class Dynamics:
             return pin.aba(model, data, q, v, tau)
 
         return f
+
+    def torque_function(self, gravity: object = None, rotor_inertia: bool = True,
+                        friction: bool = True
+                        ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """``f(q, v, a) -> tau`` (inverse dynamics without argument checks) for controllers.
+
+        The same torques as :meth:`inverse_dynamics` without a tool wrench, for float64
+        (6,) arrays the caller vouches for (a NaN or infinity just shows in ``tau``); the
+        result is a new array. Like :meth:`acceleration_function`, ``f`` owns a copy of
+        the Pinocchio model and its scratch data.
+        """
+        model = self._variant(rotor_inertia, gravity).model.copy()
+        data = model.createData()
+        rnea = pin.rnea
+        if not (friction and self._friction_on):
+            def f(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+                return rnea(model, data, q, v, a)
+            return f
+        add_friction = self._add_friction
+
+        def f_friction(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+            tau = rnea(model, data, q, v, a)
+            add_friction(tau, v)
+            return tau
+
+        return f_friction
 
     def simulate(self, q0: np.ndarray, v0: np.ndarray, torque: TorqueInput, duration: float,
                  dt: float = 1e-3, method: str = "rk4", gravity: object = None,

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -132,6 +133,11 @@ class PhysicsStepper:
     (base_link, m/s^2, default physical), rotor inertia and friction are chosen once.
     ``saturate`` clips the commanded torque to ``model.tau_max``; ``end_stops`` turns
     the spring-damper stops on. Not thread-safe (one scratch buffer set per instance).
+
+    Hot path (sim_robot at 1 kHz): :meth:`step_unchecked` skips the argument checks of
+    :meth:`step`; ``state_view`` and ``effort_view`` read the live state without a copy;
+    whether the state is beyond a limit is carried from one step to the next, so a free
+    step checks the limits once.
     """
 
     def __init__(self, model: RobotModel | None = None, tool: str | Tool | None = None,
@@ -165,13 +171,23 @@ class PhysicsStepper:
         self._tau_max = np.array(self.model.tau_max)
         self._tau_min = -self._tau_max
         self._x = np.zeros(2 * N_JOINTS)
+        self._xq = self._x[:N_JOINTS]
         self._x_saved = np.empty(2 * N_JOINTS)
         self._drive = np.zeros(N_JOINTS)
         self._tau = np.empty(N_JOINTS)
         self._zero = np.zeros(2 * N_JOINTS)
+        self._state_view = self._x.view()
+        self._state_view.flags.writeable = False
+        self._effort_view = self._drive.view()
+        self._effort_view.flags.writeable = False
         self._wrench: np.ndarray | None = None
+        self._beyond = False
         self._steps = 0
         self._t0 = 0.0
+        integrator = self._integrator
+        self._step_driven = integrator.bind(self._x, self._make_driven_accelerations())
+        self._step_free = integrator.bind(self._x, self._free_accelerations)
+        self._step_contact = integrator.bind(self._x, self._contact_accelerations)
         self.reset(np.zeros(N_JOINTS) if q0 is None else q0,
                    np.zeros(N_JOINTS) if v0 is None else v0)
 
@@ -195,6 +211,19 @@ class PhysicsStepper:
         """Drive torque (6,) N*m applied in the last step, after saturation (a copy)."""
         return self._drive.copy()
 
+    @property
+    def state_view(self) -> np.ndarray:
+        """Read-only view (12,) of the live state [q; v] (rad, rad/s), no copy.
+
+        It changes with every step and reset; copy what must be kept.
+        """
+        return self._state_view
+
+    @property
+    def effort_view(self) -> np.ndarray:
+        """Read-only view (6,) of the live drive torque (N*m, see ``effort``), no copy."""
+        return self._effort_view
+
     def reset(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
         """Set the state; with end stops, q must lie within the limits plus the margin."""
         q = as_vector(q, "q")
@@ -210,6 +239,7 @@ class PhysicsStepper:
                     f"end-stop margin")
         self._x[:N_JOINTS] = q
         self._x[N_JOINTS:] = v
+        self._beyond = self._beyond_limits(self._xq)
         self._drive[:] = 0.0
         self._steps = 0
         self._t0 = float(t)
@@ -247,6 +277,15 @@ class PhysicsStepper:
     def _free_accelerations(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return pin.aba(self._pin, self._data, q, v, self._drive_torques(q, v))
 
+    def _make_driven_accelerations(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """``f(q, v)``: ABA under the drive torque alone (no friction, no wrench), lean."""
+        aba, model, data, drive = pin.aba, self._pin, self._data, self._drive
+
+        def driven_accelerations(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return aba(model, data, q, v, drive)
+
+        return driven_accelerations
+
     def _contact_accelerations(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         tau = self._drive_torques(q, v)
         self._add_stop_torques(q, v, tau)
@@ -262,32 +301,49 @@ class PhysicsStepper:
         finite.
         """
         tau = as_vector(tau, "tau")
+        wrench = None if tool_wrench is None else as_vector(tool_wrench, "tool_wrench")
+        self.step_unchecked(tau, wrench)
+
+    def step_unchecked(self, tau: np.ndarray, tool_wrench: np.ndarray | None = None) -> None:
+        """:meth:`step` for arguments the caller vouches for (the controller's hot path).
+
+        ``tau`` (and ``tool_wrench`` unless None) must be float64 arrays of shape (6,);
+        that is not checked. A NaN or infinity in them ends as SimulationDivergedError
+        with the state unchanged, as any divergence does.
+        """
+        drive = self._drive
         if self.saturate:
-            np.minimum(tau, self._tau_max, out=self._drive)
-            np.maximum(self._drive, self._tau_min, out=self._drive)
+            np.minimum(tau, self._tau_max, out=drive)
+            np.maximum(drive, self._tau_min, out=drive)
         else:
-            np.copyto(self._drive, tau)
-        self._wrench = None if tool_wrench is None else as_vector(tool_wrench, "tool_wrench")
-        x = self._x
-        q = x[:N_JOINTS]
-        np.copyto(self._x_saved, x)
+            np.copyto(drive, tau)
+        self._wrench = tool_wrench
+        free_step = (self._step_driven if tool_wrench is None and self._friction is None
+                     else self._step_free)
+        x, saved = self._x, self._x_saved
+        np.copyto(saved, x)
         if not self.end_stops:
-            self._integrator.step(x, self._free_accelerations, self.dt)
-        elif self._beyond_limits(q):
-            self._substeps()
+            free_step(self.dt)
+            beyond = self._beyond_limits(self._xq)
+        elif self._beyond:
+            beyond = self._substeps()
         else:
-            self._integrator.step(x, self._free_accelerations, self.dt)
-            if self._beyond_limits(q):
-                np.copyto(x, self._x_saved)
-                self._substeps()
-        if x @ self._zero != 0.0:
-            np.copyto(x, self._x_saved)
+            free_step(self.dt)
+            beyond = self._beyond_limits(self._xq)
+            if beyond:
+                np.copyto(x, saved)
+                beyond = self._substeps()
+        if x.dot(self._zero) != 0.0:
+            np.copyto(x, saved)
             raise SimulationDivergedError(
                 f"step at t = {self.t:.6f} s: state not finite (torque or wrench too large "
                 f"for dt = {self.dt} s?)")
+        self._beyond = beyond
         self._steps += 1
 
-    def _substeps(self) -> None:
+    def _substeps(self) -> bool:
+        """The step in ``contact_substeps`` substeps; True if it ends beyond a limit."""
         h = self.dt / self.contact_substeps
         for _ in range(self.contact_substeps):
-            self._integrator.step(self._x, self._contact_accelerations, h)
+            self._step_contact(h)
+        return self._beyond_limits(self._xq)

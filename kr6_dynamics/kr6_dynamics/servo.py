@@ -20,14 +20,52 @@ import numpy as np
 N_JOINTS = 6
 
 
-@dataclass(frozen=True)
 class Reference:
-    """Joint reference for the controller: q (rad), v (rad/s), a (rad/s^2), tau_ff (N*m)."""
+    """Joint reference for the controller: q (rad), v (rad/s), a (rad/s^2), tau_ff (N*m).
 
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    tau_ff: np.ndarray
+    The four (6,) vectors are read-only views (not copies) of one array
+    ``packed = [q; v; a; tau_ff]`` (24,); ``qv`` is its first half ``[q; v]`` (12,), so
+    that a controller forms the position and velocity errors against a state ``[q; v]``
+    in one operation.
+    """
+
+    __slots__ = ("packed", "q", "v", "a", "tau_ff", "qv")
+
+    def __init__(self, packed: np.ndarray) -> None:
+        if packed.shape != (4 * N_JOINTS,) or packed.dtype != np.float64:
+            raise ValueError(f"packed: expected float64 ({4 * N_JOINTS},), got "
+                             f"{packed.dtype} {packed.shape}")
+        n = N_JOINTS
+        self.packed, self.q, self.v, self.a, self.tau_ff, self.qv = (
+            packed[:].view(), packed[0:n].view(), packed[n:2 * n].view(),
+            packed[2 * n:3 * n].view(), packed[3 * n:].view(), packed[:2 * n].view())
+        for view in (self.packed, self.q, self.v, self.a, self.tau_ff, self.qv):
+            view.flags.writeable = False
+
+    @classmethod
+    def hold(cls, q: np.ndarray, tau_ff: np.ndarray | None = None) -> Reference:
+        """Standing still at ``q``: zero velocity and acceleration (a copy of ``q``)."""
+        packed = np.zeros(4 * N_JOINTS)
+        packed[:N_JOINTS] = q
+        if tau_ff is not None:
+            packed[3 * N_JOINTS:] = tau_ff
+        return cls(packed)
+
+
+# A cubic Hermite segment in the power basis of s = (t - t0) / h, h = t1 - t0, from the
+# columns c = [q0, h v0, q1, h v1, tau0, tau1]:
+#     q(s) = c0 + s c1 + s^2 (-3 c0 - 2 c1 + 3 c2 - c3) + s^3 (2 c0 + c1 - 2 c2 + c3),
+# h v = dq/ds, h^2 a = d^2q/ds^2 and tau_ff(s) = c4 + s (c5 - c4). Row p of each block
+# gives the coefficient of s^p.
+_POSITION = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [-3, -2, 3, -1, 0, 0],
+                      [2, 1, -2, 1, 0, 0]], dtype=float)
+_VELOCITY = np.vstack([_POSITION[1], 2 * _POSITION[2], 3 * _POSITION[3], np.zeros(6)])
+_ACCELERATION = np.vstack([2 * _POSITION[2], 6 * _POSITION[3], np.zeros((2, 6))])
+_FEED_FORWARD = np.array([[0, 0, 0, 0, 1, 0], [0, 0, 0, 0, -1, 1], [0] * 6, [0] * 6],
+                         dtype=float)
+#: Row ``4 p + m``: coefficient of s^p of output m (q, h v, h^2 a, tau_ff).
+_HERMITE = np.stack([_POSITION, _VELOCITY, _ACCELERATION, _FEED_FORWARD],
+                    axis=1).reshape(16, 6)
 
 
 class SetpointStream:
@@ -38,6 +76,12 @@ class SetpointStream:
     reference at simulated time ``t``; the playback time is ``t - delay - lag`` where
     ``lag`` grows while the stream is dry (paused) and is reset when the stream restarts
     after being idle.
+
+    Between two setpoints (t0, q0, v0) and (t1, q1, v1) the reference is the cubic
+    Hermite polynomial through both positions and velocities (exact for a cubic path),
+    its derivatives, and tau_ff interpolated linearly. The segment's power-basis
+    coefficients are computed once, when playback enters it, so a sample costs one
+    (4,) @ (4, 24) product.
     """
 
     def __init__(self, delay: float, horizon: float = 2.0) -> None:
@@ -50,6 +94,15 @@ class SetpointStream:
         self.lag = 0.0
         self.paused_time = 0.0
         self._zero = np.zeros(N_JOINTS)
+        self._packed = np.zeros(4 * N_JOINTS)
+        self._reference = Reference(self._packed)
+        self._segment: tuple[float, float] | None = None
+        self._coefficients = np.zeros((4, 4 * N_JOINTS))
+        self._products = self._coefficients.reshape(16, N_JOINTS)
+        self._columns = np.zeros((6, N_JOINTS))
+        self._scale = np.ones(4 * N_JOINTS)
+        self._basis = np.ones(4)
+        self._resting: int | None = None
 
     def clear(self) -> None:
         self._t.clear()
@@ -57,6 +110,7 @@ class SetpointStream:
         self._v.clear()
         self._tau.clear()
         self.lag = 0.0
+        self._segment = self._resting = None
 
     @property
     def empty(self) -> bool:
@@ -68,10 +122,15 @@ class SetpointStream:
 
     def push(self, stamp: float, q: np.ndarray, v: np.ndarray | None,
              tau_ff: np.ndarray | None) -> None:
-        """Add a setpoint; out-of-order stamps are inserted in order."""
+        """Add a setpoint; out-of-order stamps are inserted in order.
+
+        The arrays are kept, not copied: do not modify them afterwards.
+        """
         v = self._zero if v is None else v
         tau_ff = self._zero if tau_ff is None else tau_ff
+        self._resting = None
         if self._t and stamp <= self._t[-1]:
+            self._segment = None
             k = bisect.bisect_left(self._t, stamp)
             if k < len(self._t) and self._t[k] == stamp:
                 self._q[k], self._v[k], self._tau[k] = q, v, tau_ff
@@ -90,9 +149,46 @@ class SetpointStream:
         k = bisect.bisect_right(self._t, play - self.horizon)
         if k > 1:
             del self._t[:k - 1], self._q[:k - 1], self._v[:k - 1], self._tau[:k - 1]
+            self._resting = None
+
+    def _rest_at(self, k: int) -> Reference:
+        """The reference standing still at setpoint k (0 or -1)."""
+        if self._resting != k:
+            n = N_JOINTS
+            packed = self._packed
+            packed[:n] = self._q[k]
+            packed[n:3 * n] = 0.0
+            packed[3 * n:] = self._tau[k]
+            self._resting = k
+        return self._reference
+
+    def _enter_segment(self, play: float) -> None:
+        """Coefficients of the segment [t_k, t_k+1] holding ``play`` (t_0 < play <= newest)."""
+        times = self._t
+        k = min(bisect.bisect_right(times, play), len(times) - 1) - 1
+        t0, t1 = times[k], times[k + 1]
+        h = t1 - t0
+        columns = self._columns
+        columns[0] = self._q[k]
+        np.multiply(self._v[k], h, out=columns[1])
+        columns[2] = self._q[k + 1]
+        np.multiply(self._v[k + 1], h, out=columns[3])
+        columns[4] = self._tau[k]
+        columns[5] = self._tau[k + 1]
+        np.matmul(_HERMITE, columns, out=self._products)
+        n = N_JOINTS
+        self._scale[n:2 * n] = 1.0 / h
+        self._scale[2 * n:3 * n] = 1.0 / (h * h)
+        self._coefficients *= self._scale
+        self._segment = (t0, t1)
+        self._trim(play)
 
     def sample(self, t: float, dt: float) -> Reference | None:
-        """Reference at simulated time ``t`` (None while nothing was pushed)."""
+        """Reference at simulated time ``t`` (None while nothing was pushed).
+
+        The Reference returned is the stream's own buffer, overwritten by the next call
+        (read-only views: copy what must be kept).
+        """
         if not self._t:
             return None
         play = t - self.delay - self.lag
@@ -101,24 +197,22 @@ class SetpointStream:
             # Dry: pause at the newest setpoint, turning the wait into lag.
             self.paused_time += min(play - newest, dt)
             self.lag += play - newest
-            return Reference(self._q[-1], self._zero, self._zero, self._tau[-1])
+            return self._rest_at(-1)
         if play <= self._t[0]:
-            return Reference(self._q[0], self._zero, self._zero, self._tau[0])
-        k = bisect.bisect_right(self._t, play) - 1
-        t0, t1 = self._t[k], self._t[k + 1]
-        h = t1 - t0
-        s = (play - t0) / h
-        q0, q1, v0, v1 = self._q[k], self._q[k + 1], self._v[k], self._v[k + 1]
-        s2, s3 = s * s, s * s * s
-        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-        q = h00 * q0 + h10 * h * v0 + h01 * q1 + h11 * h * v1
-        d00, d10, d01, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s
-        v = (d00 * q0 + d01 * q1) / h + d10 * v0 + d11 * v1
-        e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
-        a = (e00 * q0 + e01 * q1) / (h * h) + (e10 * v0 + e11 * v1) / h
-        tau = self._tau[k] + s * (self._tau[k + 1] - self._tau[k])
-        self._trim(play)
-        return Reference(q, v, a, tau)
+            return self._rest_at(0)
+        segment = self._segment
+        if segment is None or not segment[0] <= play < segment[1]:
+            self._enter_segment(play)
+            segment = self._segment
+        t0, t1 = segment
+        s = (play - t0) / (t1 - t0)
+        basis = self._basis
+        basis[1] = s
+        basis[2] = s * s
+        basis[3] = s * s * s
+        np.matmul(basis, self._coefficients, out=self._packed)
+        self._resting = None
+        return self._reference
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,24 @@ Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs th
 missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast
 as possible) and ``lockstep`` (each command advances ``lockstep_steps`` physics steps,
 then publishes: the same inputs give bit-identical states).
+
+Integrator (parameter ``integrator``): ``semi_implicit_euler`` by default, ``rk4`` on
+request. Semi-implicit Euler costs one forward dynamics (ABA) per step against RK4's
+four; that is what takes ``fast`` to about 50x real time at 1 kHz physics publishing
+at 250 Hz (2-core development host: 70-78x alone, 45-51x with a Python subscriber
+taking /joint_states as fast as it can; RK4 32-37x and 28-30x). It is first order.
+Under the servo (position and hold modes) it follows RK4 to about 1e-4 rad (0.5 Hz
+joint sweeps), and the end stops are as accurate as with RK4, a step touching a stop
+being redone in contact substeps (:mod:`kr6_dynamics.physics`, overshoot within
+0.5 deg tested with both). A freely swinging arm (torque mode, no friction) slowly
+gains energy, about 0.03 % of its kinetic energy per second: the method steps v, not
+the momentum M(q) v, so it is not symplectic here. Choose ``rk4`` for such studies.
+
+Hot path, about 9 us per step: the servo works in place on preallocated buffers and on
+read-only views of the live state (:meth:`SimRobot._servo_torques`), the physics step
+skips re-validating the node's own arrays (``PhysicsStepper.step_unchecked``; commands
+are validated when they arrive), and /joint_states messages are reused; in ``fast``
+mode they leave in bursts of ``FAST_PUBLISH_BURST``, each with its own stamp.
 """
 
 from __future__ import annotations
@@ -29,6 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
 from rclpy.executors import ExternalShutdownException
@@ -52,6 +71,13 @@ STATUS_TOPIC = "/kr6/sim/status"
 #: A step that starts this late (s) is counted as an overrun; beyond STALL_S a stall.
 OVERRUN_S = 1e-3
 STALL_S = 10e-3
+#: Fast clock: /joint_states (and /clock) leave in bursts of this many messages, each
+#: with its own simulated stamp (so a message is up to 64 ms of simulated time, 1.3 ms
+#: of wall time at 50x, late). A publish costs about 5 us here without a subscriber and
+#: about 20 us with a Python one; in bursts the subscriber takes more messages per
+#: wake-up and leaves the physics thread more CPU: fast mode runs about 15 % faster on
+#: the 2-core benchmark host.
+FAST_PUBLISH_BURST = 16
 
 
 @dataclass
@@ -76,6 +102,7 @@ class SimRobot(Node):
         self._dt = 1.0 / p["physics_rate"]
         self._publish_every = max(1, round(p["physics_rate"] / p["publish_rate"]))
         self._lockstep_steps = p["lockstep_steps"]
+        self._watchdog_on = self._clock_mode != "lockstep"
         self._publish_clock = p["publish_clock"]
         self._dynamics = Dynamics()
         self._model = self._dynamics.model
@@ -88,9 +115,20 @@ class SimRobot(Node):
         self._lock = threading.Lock()
         self._mode = "hold"
         self._hold = self._q0.copy()
+        self._hold_reference = Reference.hold(self._hold)
         self._effort_cmd = np.zeros(6)
-        self._zero = np.zeros(6)
-        self._pending_steps = 0
+        # Controller scratch (physics thread): the state [q; v] is a live view, the PD
+        # gains act on the stacked errors [q_ref - q; v_ref - v] in one operation.
+        self._torques = self._dynamics.torque_function()
+        self._state = self._physics.state_view
+        self._q, self._v = self._state[:6], self._state[6:]
+        self._pd_gains = np.repeat([self._gains.kp, self._gains.kd], 6)
+        self._errors = np.empty(12)
+        self._q_error, self._v_error = self._errors[:6], self._errors[6:]
+        self._a_cmd = np.empty(6)
+        self._js_msg = JointState(name=self._joint_names)
+        self._burst = [(JointState(name=self._joint_names), Clock())
+                       for _ in range(FAST_PUBLISH_BURST)]
         self._timing = Timing()
         self._ros_t0 = self.get_clock().now().nanoseconds * 1e-9
         self._js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
@@ -126,7 +164,10 @@ class SimRobot(Node):
             "publish_rate": (250.0, desc("/joint_states rate (Hz, simulated time)",
                                          floating_point_range=[FloatingPointRange(
                                              from_value=1.0, to_value=20000.0)])),
-            "integrator": ("rk4", desc("rk4 | semi_implicit_euler")),
+            "integrator": ("semi_implicit_euler", desc(
+                "semi_implicit_euler (default: first order, one forward dynamics per step, "
+                "~50x real time in fast mode; a free-swinging arm gains ~0.03 %/s energy) "
+                "| rk4 (4th order, four per step, ~30-35x)")),
             "initial_positions": ([0.0, 0.0, 0.0, 0.0, 1.5707963267948966, 0.0],
                                   desc("Initial joint positions (rad), joint_a1..a6; "
                                        "default: the start of the thesis's appendix B7")),
@@ -227,71 +268,135 @@ class SimRobot(Node):
     def _enter_hold(self, q: np.ndarray) -> None:
         self._mode = "hold"
         self._hold = np.array(q, dtype=float)
+        self._hold_reference = Reference.hold(self._hold)
         self._stream.clear()
         self._watchdog.tripped = True
 
     # --- physics (physics thread, or executor thread in lockstep) ------------------------
-    def _reference(self) -> Reference:
-        ref = self._stream.sample(self._physics.t, self._dt) if self._mode == "position" \
-            else None
-        if ref is None:
-            return Reference(self._hold, self._zero, self._zero, self._zero)
-        return ref
-
     def _physics_step(self) -> None:
-        """One physics step of dt (caller holds the lock)."""
-        if self._clock_mode != "lockstep" and self._watchdog.check(self._physics.t):
-            last = self._hold if self._mode == "position" else self._physics.q
+        """One physics step of dt (caller holds the lock): servo, then the physics.
+
+        The hot path of the node (see :meth:`_servo_torques`); it steps the physics with
+        ``step_unchecked``, the arrays being the node's own (commands were checked on
+        arrival).
+        """
+        physics = self._physics
+        if self._watchdog_on and self._watchdog.check(physics.t):
+            last = self._hold if self._mode == "position" else physics.q
             self._enter_hold(last)
-        q, v = self._physics.q, self._physics.v
-        if self._mode == "torque":
+        mode = self._mode
+        if mode == "torque":
             tau = self._effort_cmd
+        elif mode == "position":
+            ref = self._stream.sample(physics.t, self._dt)
+            tau = self._servo_torques(Reference.hold(self._hold) if ref is None else ref)
         else:
-            ref = self._reference()
-            a_cmd = ref.a + self._gains.kp * (ref.q - q) + self._gains.kd * (ref.v - v)
-            tau = self._dynamics.inverse_dynamics(q, v, a_cmd) + ref.tau_ff
+            tau = self._hold_torques()
         try:
-            self._physics.step(tau)
+            physics.step_unchecked(tau)
         except SimulationDivergedError as exc:
             self.get_logger().error(f"{exc}; holding", throttle_duration_sec=1.0)
-            self._enter_hold(self._physics.q)
+            self._enter_hold(physics.q)
         self._timing.steps += 1
 
-    def _publish_state(self) -> None:
+    def _servo_torques(self, ref: Reference) -> np.ndarray:
+        """Computed-torque control, in place on preallocated buffers::
+
+            tau = ID(q, v, a_ref + kp (q_ref - q) + kd (v_ref - v)) + tau_ff
+
+        with ID the torques of :meth:`Dynamics.inverse_dynamics` (through
+        :meth:`Dynamics.torque_function`, N*m); ``ref`` may be the stream's own buffer.
+        """
+        errors = self._errors
+        np.subtract(ref.qv, self._state, out=errors)
+        errors *= self._pd_gains
+        a_cmd = self._a_cmd
+        np.add(ref.a, self._q_error, out=a_cmd)
+        a_cmd += self._v_error
+        tau = self._torques(self._q, self._v, a_cmd)
+        tau += ref.tau_ff
+        return tau
+
+    def _hold_torques(self) -> np.ndarray:
+        """:meth:`_servo_torques` for the hold reference, without adding its zero a, tau_ff."""
+        errors = self._errors
+        np.subtract(self._hold_reference.qv, self._state, out=errors)
+        errors *= self._pd_gains
+        np.add(self._q_error, self._v_error, out=self._a_cmd)
+        return self._torques(self._q, self._v, self._a_cmd)
+
+    def _fill_state(self, msg: JointState) -> Time:
+        """Write the current state into ``msg`` (a reused message); returns its stamp."""
         stamp = seconds_to_time(self._ros_t0 + self._physics.t)
-        msg = JointState(name=self._joint_names)
         msg.header.stamp = stamp
-        msg.position = self._physics.q.tolist()
-        msg.velocity = self._physics.v.tolist()
-        msg.effort = self._physics.effort.tolist()
-        self._js_pub.publish(msg)
+        state = self._state.tolist()
+        msg.position = state[:6]
+        msg.velocity = state[6:]
+        msg.effort = self._physics.effort_view.tolist()
+        return stamp
+
+    def _publish_state(self) -> None:
+        """/joint_states (and /clock) now, from one reused message."""
+        stamp = self._fill_state(self._js_msg)
+        self._js_pub.publish(self._js_msg)
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=stamp))
+
+    def _publish_burst(self, count: int) -> None:
+        """Publish the first ``count`` messages of the burst buffer, in order."""
+        for msg, clock in self._burst[:count]:
+            self._js_pub.publish(msg)
+            if self._clock_pub is not None:
+                self._clock_pub.publish(clock)
 
     def _run(self) -> None:
         timing = self._timing
         timing.started_wall = time.monotonic()
         with self._lock:
             self._ros_t0 = self.get_clock().now().nanoseconds * 1e-9 - self._physics.t
+        if self._clock_mode == "fast":
+            self._run_fast()
+        else:
+            self._run_realtime()
+
+    def _run_fast(self) -> None:
+        """As fast as possible: one lock per publish period, messages sent in bursts."""
+        staged = 0
+        while self._running:
+            with self._lock:
+                for _ in range(self._publish_every):
+                    self._physics_step()
+                msg, clock = self._burst[staged]
+                stamp = self._fill_state(msg)
+                if self._clock_pub is not None:
+                    clock.clock = stamp
+            staged += 1
+            if staged == FAST_PUBLISH_BURST:
+                self._publish_burst(staged)
+                staged = 0
+        self._publish_burst(staged)
+
+    def _run_realtime(self) -> None:
+        """Paced by absolute wall time; publishes every ``publish_every`` steps."""
+        timing = self._timing
         k = 0
         while self._running:
-            if self._clock_mode == "realtime":
-                target = timing.started_wall + k * self._dt
-                lag = time.monotonic() - target
-                if lag < 0:
-                    time.sleep(-lag)
-                else:
-                    timing.worst_lag = max(timing.worst_lag, lag)
-                    if lag > OVERRUN_S:
-                        timing.overruns += 1
-                    if lag > STALL_S and (not timing.lags or timing.lags[-1] <= STALL_S):
-                        timing.stalls += 1
-                        self.get_logger().warning(
-                            f"host stall: {lag * 1e3:.1f} ms behind, catching up "
-                            f"(stall {timing.stalls})", throttle_duration_sec=5.0)
-                timing.lags.append(max(lag, 0.0))
-                if len(timing.lags) > 100_000:
-                    del timing.lags[:50_000]
+            target = timing.started_wall + k * self._dt
+            lag = time.monotonic() - target
+            if lag < 0:
+                time.sleep(-lag)
+            else:
+                timing.worst_lag = max(timing.worst_lag, lag)
+                if lag > OVERRUN_S:
+                    timing.overruns += 1
+                if lag > STALL_S and (not timing.lags or timing.lags[-1] <= STALL_S):
+                    timing.stalls += 1
+                    self.get_logger().warning(
+                        f"host stall: {lag * 1e3:.1f} ms behind, catching up "
+                        f"(stall {timing.stalls})", throttle_duration_sec=5.0)
+            timing.lags.append(max(lag, 0.0))
+            if len(timing.lags) > 100_000:
+                del timing.lags[:50_000]
             with self._lock:
                 self._physics_step()
                 k += 1

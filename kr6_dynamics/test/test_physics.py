@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from kr6_description import default_model
-from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
+from kr6_dynamics.dynamics import Dynamics, FixedStepIntegrator, InvalidDynamicsInputError
 from kr6_dynamics.physics import (END_STOP_MARGIN, PhysicsStepper, SimulationDivergedError,
                                   end_stop_gains)
 
@@ -166,3 +168,66 @@ def test_divergence_leaves_state_and_raises():
         stepper.step(np.full(6, 1e300))
     np.testing.assert_array_equal(stepper.q, before)
     assert stepper.t == 0.0
+
+
+# --- the hot path of sim_robot: same numbers as the checked entry points -----------------
+
+@pytest.mark.parametrize("method", METHODS)
+def test_unchecked_step_and_live_views_match_step(method: str):
+    rng = np.random.default_rng(SEED)
+    checked, unchecked = PhysicsStepper(method=method), PhysicsStepper(method=method)
+    state, effort = unchecked.state_view, unchecked.effort_view
+    for k in range(600):        # random torques up to 3x the limits: stops and saturation
+        tau = rng.uniform(-3.0, 3.0, 6) * MODEL.tau_max
+        wrench = rng.uniform(-50.0, 50.0, 6) if k % 3 == 0 else None
+        checked.step(tau, tool_wrench=wrench)
+        unchecked.step_unchecked(tau, wrench)
+        np.testing.assert_array_equal(state, np.concatenate([checked.q, checked.v]))
+        np.testing.assert_array_equal(effort, checked.effort)
+    assert unchecked.t == checked.t
+    with pytest.raises(ValueError):
+        state[0] = 0.0
+    with pytest.raises(ValueError):
+        effort[0] = 0.0
+    unchecked.reset(np.full(6, 0.1))
+    np.testing.assert_array_equal(state, np.r_[np.full(6, 0.1), np.zeros(6)])
+
+
+def test_unchecked_step_turns_bad_torque_into_divergence():
+    stepper = PhysicsStepper()
+    before = stepper.q
+    with pytest.raises(SimulationDivergedError):
+        stepper.step_unchecked(np.full(6, np.nan))
+    np.testing.assert_array_equal(stepper.q, before)
+    stepper.step_unchecked(np.zeros(6))
+    assert stepper.t == pytest.approx(DT)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_integrator_serves_several_state_arrays(method: str):
+    shared = FixedStepIntegrator(method, size=1)
+    own = [FixedStepIntegrator(method, size=1) for _ in range(2)]
+    xs = [np.array([1.0, 0.0]), np.array([0.0, 2.0])]
+    ys = [x.copy() for x in xs]
+    for _ in range(50):
+        for i in range(2):
+            shared.step(xs[i], lambda q, v: -q - 0.1 * v, 0.05)
+            own[i].step(ys[i], lambda q, v: -q - 0.1 * v, 0.05)
+    for x, y in zip(xs, ys):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_torque_function_is_inverse_dynamics(friction: bool):
+    model = dataclasses.replace(MODEL, viscous_friction=np.full(6, 2e-3),
+                                coulomb_friction=np.full(6, 1e-2)) if friction else MODEL
+    dynamics = Dynamics(model)
+    f = dynamics.torque_function()
+    rng = np.random.default_rng(SEED)
+    for _ in range(50):
+        q = rng.uniform(MODEL.q_min, MODEL.q_max)
+        v, a = rng.uniform(-MODEL.v_max, MODEL.v_max), rng.uniform(-MODEL.a_max, MODEL.a_max)
+        np.testing.assert_array_equal(f(q, v, a), dynamics.inverse_dynamics(q, v, a))
+    np.testing.assert_array_equal(
+        dynamics.torque_function(gravity=np.zeros(3), rotor_inertia=False)(q, v, a),
+        dynamics.inverse_dynamics(q, v, a, gravity=np.zeros(3), rotor_inertia=False))

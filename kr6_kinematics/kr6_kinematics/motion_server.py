@@ -311,6 +311,8 @@ class MotionServer(Node):
         time.sleep(SETTLE_S)
         overall, on_path, blend_excess = self._deviation(active)
         result.max_path_deviation = overall
+        result.max_deviation_on_path = on_path
+        result.max_blend_excess = blend_excess
         if active.stopping:
             result.error_code.val = ErrorCodes.SUCCESS
             result.message = "canceled: stopped within the limits"
