@@ -8,9 +8,12 @@ Inputs (the last one to arrive decides the mode):
   :mod:`kr6_dynamics.servo` (computed-torque control at the physics rate).
 
 Like a real controller it saturates torque at the drive limits and stops hard at the
-joint limits (:mod:`kr6_dynamics.physics`), and brakes and holds when no command came
-for ``watchdog_timeout`` (position mode: at the last setpoint, torque mode: where it
-is). Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
+joint limits (:mod:`kr6_dynamics.physics`), and brakes and holds when the commands stop:
+in torque mode when none came for ``watchdog_timeout`` (it holds where it is); in
+position mode as soon as playback reaches the newest setpoint (it holds there; a
+stream that resumes after more than ``watchdog_timeout`` starts afresh). The position
+watchdog works on stamps, not arrivals, so a host stall of this process, after which
+the physics catches up before the queued setpoints are read, never trips it. Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
 ``publish_rate``; ``/kr6/sim/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz: real-time
 factor, overruns, stalls); optionally ``/clock``. Services: ``/kr6/sim/reset``
 (std_srvs/Trigger) and ``/kr6/sim/set_state`` (kr6_interfaces/SetJointState).
@@ -173,7 +176,7 @@ class SimRobot(Node):
                                        "default: the start of the thesis's appendix B7")),
             "watchdog_timeout": (0.1, desc("Brake and hold after this long without a "
                                            "command (s)")),
-            "setpoint_delay": (0.02, desc("Stamped setpoints are played this far behind "
+            "setpoint_delay": (0.1, desc("Stamped setpoints are played this far behind "
                                           "their stamps (s)")),
             "servo_bandwidth": (15.0, desc("Closed-loop bandwidth of the joint servo (Hz)")),
             "servo_damping": (1.0, desc("Damping ratio of the joint servo")),
@@ -224,7 +227,7 @@ class SimRobot(Node):
         stamp = time_to_seconds(msg.header.stamp)
         with self._lock:
             now = self._sim_now()
-            if self._mode != "position":
+            if self._mode != "position" or self._stream.dry_for(now) > self._watchdog.timeout:
                 self._stream.clear()
             self._mode = "position"
             if stamp == 0.0 or self._clock_mode == "lockstep":
@@ -281,7 +284,7 @@ class SimRobot(Node):
         arrival).
         """
         physics = self._physics
-        if self._watchdog_on and self._watchdog.check(physics.t):
+        if self._watchdog_on and self._mode == "torque" and self._watchdog.check(physics.t):
             last = self._hold if self._mode == "position" else physics.q
             self._enter_hold(last)
         mode = self._mode

@@ -20,6 +20,7 @@ the robot but never bends its path. The planned trajectory is published on
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -113,6 +114,10 @@ class MotionServer(Node):
         rate = self.declare_parameter("stream_rate", 250.0, ParameterDescriptor(
             description="Setpoint rate (Hz)", read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=10.0, to_value=2000.0)])).value
+        self._lead = self.declare_parameter("stream_lead", 0.05, ParameterDescriptor(
+            description="Setpoints are sent this far ahead of their stamps (s), so that a "
+                        "late streaming thread (host stall, GIL) never starves the robot",
+            read_only=True)).value
         self._robot_delay = self.declare_parameter("robot_delay", 0.1, ParameterDescriptor(
             description="sim_robot's setpoint_delay (s): the robot plays setpoints this "
                         "far behind their stamps", read_only=True)).value
@@ -183,7 +188,6 @@ class MotionServer(Node):
         active = Active(plan, self._next_tick, owner)
         self._active = active
         self._wake.notify()
-        self._publish_plan(plan, self._next_tick)
         return active
 
     def _stream(self) -> None:
@@ -193,7 +197,7 @@ class MotionServer(Node):
                 while self._running and self._active is None:
                     self._wake.wait(timeout=0.5)
                 tick = self._next_tick
-            delay = tick - time.monotonic()
+            delay = tick - self._lead - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             with self._lock:
@@ -211,9 +215,11 @@ class MotionServer(Node):
                     self._active = None
                     active.done.set()
 
-    def _publish_plan(self, plan: MotionPlan, t0: float) -> None:
+    def _publish_plan(self, active: Active) -> None:
+        """The planned trajectory on /kr6/planned_trajectory (call without the lock)."""
+        plan = active.plan
         traj = JointTrajectory(joint_names=self._joint_names)
-        traj.header.stamp = seconds_to_time(self._ros_time(t0))
+        traj.header.stamp = seconds_to_time(self._ros_time(active.t0))
         traj.header.frame_id = self._kin.model.base_frame
         for k in range(len(plan.t)):
             sec = int(plan.t[k])
@@ -236,7 +242,8 @@ class MotionServer(Node):
             with self._lock:
                 q, v, a = self._start_state()
                 plan = self._planner.plan([MotionSegment.ptp(X_BT=X)], q, v, a)
-                self._begin(plan, f"{names.GOAL_POSE}")
+                active = self._begin(plan, f"{names.GOAL_POSE}")
+            self._publish_plan(active)
         except MotionPlanningError as exc:
             self.get_logger().warning(f"{names.GOAL_POSE} refused ({exc.code}): {exc}")
         except Exception as exc:  # a message must never kill the node
@@ -269,6 +276,7 @@ class MotionServer(Node):
                 q, v, a = self._start_state()
                 plan = self._planner.plan(segments, q, v, a)
                 active = self._begin(plan, "goal")
+            self._publish_plan(active)
         except MotionPlanningError as exc:
             result.error_code.val = ERROR_CODE_VALUES.get(exc.code, ErrorCodes.FAILURE)
             result.message = str(exc)
@@ -368,10 +376,16 @@ class MotionServer(Node):
         super().destroy_node()
 
 
+#: GIL hand-over interval (s) of this process: the streaming thread must get the
+#: interpreter within a fraction of its 4 ms period (CPython's default is 5 ms).
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
 def main(args: list[str] | None = None) -> None:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     rclpy.init(args=args)
     node = MotionServer()
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = MultiThreadedExecutor(num_threads=2)
     executor.add_node(node)
     try:
         executor.spin()
