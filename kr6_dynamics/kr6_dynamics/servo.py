@@ -116,12 +116,6 @@ class SetpointStream:
     def empty(self) -> bool:
         return not self._t
 
-    def dry_for(self, t: float) -> float:
-        """How long (s) playback at simulated time ``t`` has been past the newest setpoint."""
-        if not self._t:
-            return float("inf")
-        return t - self.delay - self.lag - self._t[-1]
-
     @property
     def newest_stamp(self) -> float:
         return self._t[-1] if self._t else float("-inf")

@@ -11,9 +11,10 @@ Like a real controller it saturates torque at the drive limits and stops hard at
 joint limits (:mod:`kr6_dynamics.physics`), and brakes and holds when the commands stop:
 in torque mode when none came for ``watchdog_timeout`` (it holds where it is); in
 position mode as soon as playback reaches the newest setpoint (it holds there; a
-stream that resumes after more than ``watchdog_timeout`` starts afresh). The position
-watchdog works on stamps, not arrivals, so a host stall of this process, after which
-the physics catches up before the queued setpoints are read, never trips it. Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
+setpoint stamped more than ``watchdog_timeout`` after the newest one starts a new
+stream). The position watchdog works on stamps, not arrivals, so a host stall of this
+process, after which the physics catches up before the queued setpoints are read,
+never trips it nor makes the reference jump. Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
 ``publish_rate``; ``/kr6/sim/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz: real-time
 factor, overruns, stalls); optionally ``/clock``. Services: ``/kr6/sim/reset``
 (std_srvs/Trigger) and ``/kr6/sim/set_state`` (kr6_interfaces/SetJointState).
@@ -44,6 +45,7 @@ mode they leave in bursts of ``FAST_PUBLISH_BURST``, each with its own stamp.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -227,14 +229,13 @@ class SimRobot(Node):
         stamp = time_to_seconds(msg.header.stamp)
         with self._lock:
             now = self._sim_now()
-            if self._mode != "position" or self._stream.dry_for(now) > self._watchdog.timeout:
+            stamped = stamp != 0.0 and self._clock_mode != "lockstep"
+            t_stamp = stamp - self._ros_t0 if stamped else now - 1.0
+            gap = t_stamp - self._stream.newest_stamp
+            if self._mode != "position" or not stamped or gap > self._watchdog.timeout:
                 self._stream.clear()
             self._mode = "position"
-            if stamp == 0.0 or self._clock_mode == "lockstep":
-                self._stream.clear()
-                self._stream.push(now - 1.0, q, v, tau)
-            else:
-                self._stream.push(stamp - self._ros_t0, q, v, tau)
+            self._stream.push(t_stamp, q, v, tau)
             self._hold = q
             self._watchdog.feed(now)
             self._lockstep_advance()
@@ -405,6 +406,8 @@ class SimRobot(Node):
                 k += 1
                 if k % self._publish_every == 0:
                     self._publish_state()
+            if lag > OVERRUN_S:
+                time.sleep(0)
 
     def real_time_factor(self) -> float:
         wall = time.monotonic() - self._timing.started_wall
@@ -436,7 +439,14 @@ class SimRobot(Node):
         super().destroy_node()
 
 
+#: GIL hand-over interval (s): after a host stall the physics thread catches up in a
+#: tight loop, and the executor thread must still get in to queue the setpoints that
+#: arrived meanwhile (CPython's default is 5 ms).
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
 def main(args: list[str] | None = None) -> None:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     rclpy.init(args=args)
     node = SimRobot()
     try:
