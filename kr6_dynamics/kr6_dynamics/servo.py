@@ -18,6 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 N_JOINTS = 6
+#: Playback slows down once fewer than this many seconds of setpoints are buffered ...
+SLOW_DOWN_MARGIN_S = 0.06
+#: ... changing its rate by at most 1 per this many seconds (so the reference stays on
+#: the path and its acceleration within bounds: a full-speed axis is braked at about
+#: v_max / 0.1 s, the model's own acceleration limit).
+RATE_RAMP_S = 0.1
 
 
 class Reference:
@@ -92,6 +98,7 @@ class SetpointStream:
         self._v: list[np.ndarray] = []
         self._tau: list[np.ndarray] = []
         self.lag = 0.0
+        self.rate = 1.0
         self.paused_time = 0.0
         self._zero = np.zeros(N_JOINTS)
         self._packed = np.zeros(4 * N_JOINTS)
@@ -110,6 +117,7 @@ class SetpointStream:
         self._v.clear()
         self._tau.clear()
         self.lag = 0.0
+        self.rate = 1.0
         self._segment = self._resting = None
 
     @property
@@ -191,12 +199,19 @@ class SetpointStream:
         """
         if not self._t:
             return None
-        play = t - self.delay - self.lag
         newest = self._t[-1]
+        lookahead = newest - (t - self.delay - self.lag)
+        target = min(1.0, max(0.0, lookahead / SLOW_DOWN_MARGIN_S))
+        step = dt / RATE_RAMP_S
+        rate_dot = max(-step, min(step, target - self.rate)) / dt
+        self.rate += rate_dot * dt
+        self.lag += (1.0 - self.rate) * dt
+        play = t - self.delay - self.lag
         if play > newest:
-            # Dry: pause at the newest setpoint, turning the wait into lag.
+            # Dry: hold the newest setpoint, turning the wait into lag.
             self.paused_time += min(play - newest, dt)
             self.lag += play - newest
+            self.rate = 0.0
             return self._rest_at(-1)
         if play <= self._t[0]:
             return self._rest_at(0)
@@ -211,6 +226,13 @@ class SetpointStream:
         basis[2] = s * s
         basis[3] = s * s * s
         np.matmul(basis, self._coefficients, out=self._packed)
+        if self.rate != 1.0 or rate_dot != 0.0:
+            # Time-scaled playback tau(t) with rate r = dtau/dt: v = r q', a = r^2 q'' + r' q'.
+            n = N_JOINTS
+            v, a = self._packed[n:2 * n], self._packed[2 * n:3 * n]
+            a *= self.rate * self.rate
+            a += rate_dot * v
+            v *= self.rate
         self._resting = None
         return self._reference
 

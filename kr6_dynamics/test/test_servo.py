@@ -1,11 +1,13 @@
-"""Servo core: setpoint playback (cubic Hermite, pause on dry), references, watchdog."""
+"""Servo core: setpoint playback (cubic Hermite, time-scaled slow-down when dry), references,
+watchdog."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from kr6_dynamics.servo import Reference, ServoGains, SetpointStream, Watchdog
+from kr6_dynamics.servo import (RATE_RAMP_S, SLOW_DOWN_MARGIN_S, Reference, ServoGains,
+                                SetpointStream, Watchdog)
 
 SEED = 20261216
 DT = 1e-3                   # s, the physics step
@@ -44,7 +46,9 @@ def test_hermite_playback_is_exact_on_a_cubic():
     stamps = np.cumsum(rng.uniform(0.5, 1.5, 60) * PERIOD)   # irregular spacing
     stream = SetpointStream(DELAY)
     _feed(stream, stamps, q, v)
-    for t in np.arange(stamps[0] + DELAY + DT / 3, stamps[-1] + DELAY, DT):
+    # While more than the slow-down margin is buffered, playback runs at rate 1.
+    for t in np.arange(stamps[0] + DELAY + DT / 3,
+                       stamps[-1] + DELAY - SLOW_DOWN_MARGIN_S, DT):
         ref = stream.sample(float(t), DT)
         play = t - DELAY
         np.testing.assert_allclose(ref.q, q(play), rtol=0, atol=CUBIC_Q_TOL)
@@ -52,57 +56,67 @@ def test_hermite_playback_is_exact_on_a_cubic():
         np.testing.assert_allclose(ref.a, a(play), rtol=0, atol=CUBIC_A_TOL)
         np.testing.assert_allclose(ref.tau_ff, np.full(6, 10.0 * play), rtol=0,
                                    atol=CUBIC_Q_TOL)
-    assert stream.lag == 0.0 and stream.paused_time == 0.0
+    assert stream.lag == 0.0 and stream.paused_time == 0.0 and stream.rate == 1.0
 
 
-def test_playback_at_a_stamp_and_at_the_newest_stamp():
+def test_playback_at_the_stamps():
     rng = np.random.default_rng(SEED + 1)
     q, v, _ = _cubic(rng)
     stamps = np.arange(1, 11) * 0.25       # exact binary fractions: play hits stamps
     stream = SetpointStream(0.5)
     _feed(stream, stamps, q, v)
-    for stamp in stamps[1:]:
+    for stamp in stamps[1:-1]:
         ref = stream.sample(float(stamp) + 0.5, DT)
         np.testing.assert_allclose(ref.q, q(stamp), rtol=0, atol=CUBIC_Q_TOL)
         np.testing.assert_allclose(ref.v, v(stamp), rtol=0, atol=CUBIC_V_TOL)
-    assert stream.lag == 0.0, "the newest stamp itself is still playback, not a pause"
+    assert stream.lag == 0.0
 
 
-def test_dry_stream_pauses_at_the_newest_setpoint_and_resumes_without_a_jump():
+def test_a_dry_stream_slows_down_on_the_path_holds_and_resumes_smoothly():
+    """A stall of the sender delays the reference but keeps it on the path, smoothly."""
     rng = np.random.default_rng(SEED + 2)
-    q, v, _ = _cubic(rng)
-    v_max = 3.0 * 4.0            # bound on |v| of the cubic on [0, 1] (|c| <= 1)
+    q, v, a = _cubic(rng)
+    a_max = 2.0 + 6.0            # bound on |a| of the cubic on [0, 1] (|c| <= 1)
+    v_max = 3.0 * 4.0            # bound on |v|
     stream = SetpointStream(DELAY)
     first = np.arange(1, 51) * PERIOD                     # 0.004 .. 0.2 s
     _feed(stream, first, q, v)
     newest = first[-1]
-    t = newest + DELAY - 5 * DT
-    previous = stream.sample(t, DT).q.copy()
-    dry_steps = 80
-    for k in range(dry_steps):
-        t += DT
+    t = newest + DELAY - 2 * SLOW_DOWN_MARGIN_S
+    ref = stream.sample(t, DT)
+    previous_q, previous_v = ref.q.copy(), ref.v.copy()
+    # Bound on the reference acceleration while slowing: |r^2 a + r' v|.
+    a_bound = a_max + v_max / RATE_RAMP_S
+
+    def check_step() -> None:
+        nonlocal previous_q, previous_v
         ref = stream.sample(t, DT)
-        assert np.all(np.abs(ref.q - previous) <= v_max * DT + RESUME_JUMP_TOL)
-        previous = ref.q.copy()
-        if t - DELAY > newest:
-            np.testing.assert_array_equal(ref.q, q(newest))
-            np.testing.assert_array_equal(ref.v, np.zeros(6))
-            np.testing.assert_array_equal(ref.a, np.zeros(6))
-            np.testing.assert_array_equal(ref.tau_ff, np.full(6, 10.0 * newest))
-    dry_time = t - DELAY - newest
-    assert stream.lag == pytest.approx(dry_time, abs=1e-12)
-    assert stream.paused_time == pytest.approx(dry_time, abs=1e-12)
-    lag = stream.lag
-    # The sender comes back: the path continues from the newest setpoint, late by lag.
-    second = newest + np.arange(1, 51) * PERIOD
+        play = t - DELAY - stream.lag
+        assert play <= stream.newest_stamp
+        np.testing.assert_allclose(ref.q, q(play), rtol=0, atol=CUBIC_Q_TOL)
+        assert np.all(np.abs(ref.v - previous_v) <= a_bound * DT * (1 + 1e-9))
+        assert np.all(np.abs(ref.q - previous_q) <= v_max * DT + RESUME_JUMP_TOL)
+        previous_q, previous_v = ref.q.copy(), ref.v.copy()
+
+    for _ in range(300):
+        t += DT
+        check_step()
+    # Braked on the path: playback creeps towards the newest setpoint, never past it.
+    assert stream.rate < 0.05 and stream.lag > 0.1
+    assert np.max(np.abs(previous_v)) <= stream.rate * v_max
+    assert stream.paused_time == 0.0
+    # The sender comes back: the path continues from where it stopped, late by the lag.
+    second = newest + np.arange(1, 101) * PERIOD
     _feed(stream, second, q, v)
-    for k in range(150):
+    for _ in range(200):
         t += DT
-        ref = stream.sample(t, DT)
-        assert np.all(np.abs(ref.q - previous) <= v_max * DT + RESUME_JUMP_TOL), k
-        previous = ref.q.copy()
-        np.testing.assert_allclose(ref.q, q(t - DELAY - lag), rtol=0, atol=CUBIC_Q_TOL)
-    assert stream.lag == lag, "fed again, the lag stays what the stall cost"
+        check_step()
+    assert stream.rate == 1.0
+    lag = stream.lag
+    t += DT
+    ref = stream.sample(t, DT)
+    np.testing.assert_allclose(ref.q, q(t - DELAY - lag), rtol=0, atol=CUBIC_Q_TOL)
+    np.testing.assert_allclose(ref.v, v(t - DELAY - lag), rtol=0, atol=CUBIC_V_TOL)
 
 
 def test_out_of_order_and_replaced_setpoints_reshape_the_segment_in_use():
