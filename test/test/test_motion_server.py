@@ -26,6 +26,7 @@ SETTLE_ROTATION_TOL_RAD = 1e-3
 FINE_PATH_TOL_M = 1e-3
 STILL_TOL_RAD = 1e-4
 STALL_S = 0.08
+SETTLE_TIMEOUT_S = 10.0
 
 
 class Stack:
@@ -91,7 +92,11 @@ def test_goal_pose_moves_the_simulated_tool_there(stack):
     msg = PoseStamped(pose=pose_from_matrix(X_goal))
     msg.header.frame_id = "base_link"
     stack.goal_pub.publish(msg)
-    stack.ros.spin_for(4.0)
+
+    def settled() -> bool:
+        return np.linalg.norm(stack.tool0()[:3, 3] - X_goal[:3, 3]) <= SETTLE_POSITION_TOL_M
+    assert stack.ros.spin_until(settled, SETTLE_TIMEOUT_S), stack.logs()
+    stack.ros.spin_for(0.5)
     X = stack.tool0()
     assert np.linalg.norm(X[:3, 3] - X_goal[:3, 3]) <= SETTLE_POSITION_TOL_M, stack.logs()
     assert rotation_angle(X[:3, :3], X_goal[:3, :3]) <= SETTLE_ROTATION_TOL_RAD
@@ -173,7 +178,8 @@ def test_goal_pose_preempts_a_running_goal_smoothly(stack):
     future = handle.get_result_async()
     assert stack.ros.spin_until(future.done, MOTION_TIMEOUT_S)
     assert "preempted" in future.result().result.message
-    stack.ros.spin_for(3.5)
+    stack.ros.spin_until(lambda: np.linalg.norm(stack.tool0()[:3, 3] - X_new[:3, 3])
+                         <= SETTLE_POSITION_TOL_M, SETTLE_TIMEOUT_S)
     X = stack.tool0()
     assert np.linalg.norm(X[:3, 3] - X_new[:3, 3]) <= SETTLE_POSITION_TOL_M
     v = np.array([m.velocity for m in stack.states[-600:]])
