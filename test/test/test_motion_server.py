@@ -27,6 +27,8 @@ FINE_PATH_TOL_M = 1e-3
 STILL_TOL_RAD = 1e-4
 STALL_S = 0.08
 SETTLE_TIMEOUT_S = 10.0
+#: Setpoints sample a jerk-limited profile: |dv| <= a_max dt, plus sampling slack.
+ACCEL_TOL = 1.05
 
 
 class Stack:
@@ -169,6 +171,10 @@ def test_cancel_decelerates_to_a_stop(stack):
 
 
 def test_goal_pose_preempts_a_running_goal_smoothly(stack):
+    setpoints: list[JointState] = []
+    stack.ros.node.create_subscription(JointState, names.JOINT_SETPOINT, setpoints.append,
+                                       qos.STATE)
+    stack.ros.spin_for(0.3)
     X_far = _target(stack, [0.0, -0.3, -0.2])
     handle = stack.send([_lin(X_far, cartesian_velocity=0.3)])
     stack.ros.spin_for(0.4)
@@ -182,6 +188,12 @@ def test_goal_pose_preempts_a_running_goal_smoothly(stack):
                          <= SETTLE_POSITION_TOL_M, SETTLE_TIMEOUT_S)
     X = stack.tool0()
     assert np.linalg.norm(X[:3, 3] - X_new[:3, 3]) <= SETTLE_POSITION_TOL_M
-    v = np.array([m.velocity for m in stack.states[-600:]])
-    assert np.max(np.abs(np.diff(v, axis=0))) < 0.1, "velocity jump at the preemption"
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in setpoints])
+    order = np.argsort(stamps, kind="stable")
+    v = np.array([setpoints[k].velocity for k in order])
+    dt = np.diff(stamps[order])[:, None]
+    a_max = stack.kin.model.a_max
+    assert len(v) > 50
+    assert np.all(np.abs(np.diff(v, axis=0)) <= a_max * dt * ACCEL_TOL + 1e-9), \
+        "velocity jump in the setpoint stream at the preemption"
     assert matrix_from_pose(msg.pose).shape == (4, 4)
