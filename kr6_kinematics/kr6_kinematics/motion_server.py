@@ -59,8 +59,6 @@ SETTLE_S = 0.3
 STATE_MAX_AGE_S = 0.5
 #: How long a goal waits for the first joint states after start-up (s).
 STATE_WAIT_S = 5.0
-#: Joint states are compared with the plan this far back from their matched time (s).
-MATCH_WINDOW_S = 0.3
 
 
 def segment_from_msg(msg: MotionSegmentMsg, k: int) -> MotionSegment:
@@ -339,30 +337,38 @@ class MotionServer(Node):
     def _deviation(self, active: Active) -> tuple[float, float, float]:
         """Deviation (m) of the simulated tool0 from the programmed path.
 
-        Each joint state is matched to the plan at its stamp minus the robot's playback
-        delay; since a host stall can delay the robot further, it is compared with every
-        segment planned within ``MATCH_WINDOW_S`` before that time and the nearest path
-        counts. Returns (overall max, max outside blends, max excess over the blend
-        radius inside blends); zeros where no Cartesian path is programmed.
+        The robot plays the setpoints ``robot_delay`` behind their stamps, and later
+        still after host stalls (it then slows down along the path), so each joint state
+        is matched to the plan sample whose tool0 is nearest among those between the
+        previous state's match and its nominal time (a monotonic time warp: the robot is
+        never ahead of the plan). Its distance to that sample's programmed path counts.
+        Returns (overall max, max outside blends, max excess over the blend radius
+        inside blends); zeros where no Cartesian path is programmed.
         """
         with self._lock:
             t = np.array(active.actual_t)
             q = np.array(active.actual_q)
         plan = active.plan
-        inside = (t >= 0) & (t <= plan.duration + MATCH_WINDOW_S) if len(t) \
-            else np.zeros(0, bool)
-        if active.stopping or not inside.any():
+        if active.stopping or len(t) == 0:
             return 0.0, 0.0, 0.0
-        t, q = t[inside], q[inside]
-        n = len(plan.t) - 1
-        candidates = [np.clip(np.rint((t - lag) / plan.dt).astype(int), 0, n)
-                      for lag in np.arange(0.0, MATCH_WINDOW_S + 1e-9, 0.02)]
-        d = np.fmin.reduce([deviation_from_paths(plan.kinematics, plan.paths,
-                                                 plan.segment_index[k], plan.blend[k], q)
-                            for k in candidates])
-        in_blend = np.any([plan.blend[k] for k in candidates], axis=0)
-        radius = np.max([[plan.segments[i].blend_radius for i in plan.segment_index[k]]
-                         for k in candidates], axis=0)
+        keep = t >= 0.0
+        t, q = t[keep], q[keep]
+        if len(t) == 0:
+            return 0.0, 0.0, 0.0
+        p_plan = plan.kinematics.forward_kinematics_batch(plan.q)[:, :3, 3]
+        p_actual = plan.kinematics.forward_kinematics_batch(q)[:, :3, 3]
+        nominal = np.clip(np.rint(t / plan.dt).astype(int), 0, len(plan.t) - 1)
+        match = np.empty(len(t), dtype=int)
+        previous = 0
+        for i, k in enumerate(nominal):
+            k = max(k, previous)
+            window = p_plan[previous:k + 1] - p_actual[i]
+            previous += int(np.argmin(np.einsum("ij,ij->i", window, window)))
+            match[i] = previous
+        d = deviation_from_paths(plan.kinematics, plan.paths, plan.segment_index[match],
+                                 plan.blend[match], q)
+        in_blend = plan.blend[match]
+        radius = np.array([plan.segments[i].blend_radius for i in plan.segment_index[match]])
 
         def nanmax(x: np.ndarray) -> float:
             return float(np.nanmax(x)) if np.isfinite(x).any() else 0.0
