@@ -83,19 +83,34 @@ def main() -> None:
               f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms over {len(lat)} goals "
               f"(target p50 <= 10 ms) {verdict(np.median(lat) <= 0.010)}")
 
-        print(f"\n== streaming at 250 Hz for {args.stream_seconds:.0f} s, whole stack "
+        print(f"\n== streaming at 250 Hz for about {args.stream_seconds:.0f} s, whole stack "
               f"running and recording ==")
+        # One continuous program (PTPs back and forth with fine stops: the stream never
+        # pauses) of about --stream-seconds.
+        from rclpy.action import ActionClient
+        from kr6_interfaces.action import ExecuteMotion
+        from kr6_interfaces.msg import MotionSegment
+        q0 = np.array(states[-1].position)
+        swing = np.array([0.6, -0.3, 0.3, 0.5, 0.4, 0.8])
+        segments = []
+        while len(segments) * 1.0 < args.stream_seconds:
+            target = q0 + (swing if len(segments) % 2 == 0 else 0.0 * swing)
+            segments.append(MotionSegment(type=MotionSegment.PTP,
+                                          joint_target=target.tolist(),
+                                          velocity_scaling=0.5, acceleration_scaling=0.5))
+        client = ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION)
+        spin_until(executor, client.server_is_ready, 20.0)
+        spin_until(executor, lambda: not arrivals or time.time() - arrivals[-1][0] > 0.3, 5.0)
         arrivals.clear()
-        end = time.monotonic() + args.stream_seconds
-        k = 0
-        while time.monotonic() < end:
-            goal_pub.publish(goal(np.array([0.0, 0.25 if k % 2 else -0.25, 0.05])))
-            k += 1
-            spin_until(executor, lambda: False, 0.9)
+        sent = client.send_goal_async(ExecuteMotion.Goal(segments=segments))
+        spin_until(executor, sent.done, 10.0)
+        result = sent.result().get_result_async()
+        spin_until(executor, result.done, args.stream_seconds * 3 + 30)
+        print(f"program of {len(segments)} PTP segments: "
+              f"{result.result().result.message if result.done() else 'no result'}")
         rx = np.array([a[0] for a in arrivals])
         stamps = np.array([a[1] for a in arrivals])
         d_rx, d_st = np.diff(rx), np.diff(stamps)
-        d_rx, d_st = d_rx[d_st < 0.1], d_st[d_st < 0.1]
         p50 = float(np.median(d_rx))
         print(f"setpoints received: {len(rx)}; period at the subscriber p50 {p50 * 1e3:.3f} ms, "
               f"p99 {np.percentile(d_rx, 99) * 1e3:.3f} ms, max {d_rx.max() * 1e3:.1f} ms "
