@@ -5,15 +5,13 @@ Publishes once, latched (transient-local, depth 1), so late subscribers get it t
 
 from __future__ import annotations
 
-import sys
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from kr6_description.model import default_model, load_model
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names, qos
 from kr6_description.urdf import generate_urdf
 
@@ -40,21 +38,7 @@ class RobotDescriptionPublisher(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = RobotDescriptionPublisher()
-    except (KeyError, ValueError) as exc:
-        print(f"robot_description_publisher: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    run_node(RobotDescriptionPublisher, args)
 
 if __name__ == "__main__":
     main()

@@ -9,11 +9,10 @@ INVALID_ROBOT_STATE and a message; the node keeps serving.
 from __future__ import annotations
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names
 from kr6_description.ros.conversions import (MessageConversionError, vector_from_field,
                                              wrench_to_array)
@@ -76,16 +75,7 @@ class DynamicsServer(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = DynamicsServer()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    run_node(DynamicsServer, args)
 
 if __name__ == "__main__":
     main()

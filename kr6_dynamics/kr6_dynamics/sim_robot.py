@@ -51,17 +51,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, q_from_joint_state,
                                              seconds_to_time, time_to_seconds,
@@ -447,16 +446,7 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 def main(args: list[str] | None = None) -> None:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    rclpy.init(args=args)
-    node = SimRobot()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    run_node(SimRobot, args)
 
 if __name__ == "__main__":
     main()

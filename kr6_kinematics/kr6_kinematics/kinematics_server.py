@@ -14,12 +14,11 @@ an error code and a message saying what was wrong, and the node keeps serving:
 
 from __future__ import annotations
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names
 from kr6_description.ros.conversions import (MessageConversionError, joint_state_from_arrays,
                                              matrix_from_pose, pose_from_matrix,
@@ -142,16 +141,7 @@ class KinematicsServer(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = KinematicsServer()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    run_node(KinematicsServer, args)
 
 if __name__ == "__main__":
     main()

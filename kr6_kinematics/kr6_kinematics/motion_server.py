@@ -26,17 +26,17 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
                                              point_to_array, seconds_to_time,
@@ -389,19 +389,7 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 def main(args: list[str] | None = None) -> None:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    rclpy.init(args=args)
-    node = MotionServer()
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    run_node(MotionServer, args, lambda: MultiThreadedExecutor(num_threads=2))
 
 if __name__ == "__main__":
     main()

@@ -1,0 +1,36 @@
+"""The Jazzy ``main()`` of every kr6 node, in one place."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
+             make_executor: Callable[[], Executor] = SingleThreadedExecutor) -> None:
+    """init, build the node, spin until Ctrl-C / shutdown, then clean up.
+
+    A node whose parameters are invalid (``KeyError``/``ValueError`` while it is built)
+    exits with status 2 and the reason on stderr.
+    """
+    rclpy.init(args=args)
+    try:
+        node = make_node()
+    except (KeyError, ValueError) as exc:
+        print(f"{make_node.__name__}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(2)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
