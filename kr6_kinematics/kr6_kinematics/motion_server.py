@@ -15,7 +15,11 @@ the robot but never bends its path. The planned trajectory is published on
   from the programmed path.
 * A pose on ``/kr6/goal_pose`` (PoseStamped of tool0 in base_link) is a PTP there; it
   preempts whatever runs, smoothly, from the current state (a running action goal is
-  aborted with a message saying so).
+  aborted with a message saying so); its first setpoint goes out from the callback.
+
+One single-threaded executor serves everything (the action's execute callback is a
+coroutine that awaits, so goal poses and joint states are never held up by a running
+goal); only the setpoint stream has a thread of its own.
 """
 
 from __future__ import annotations
@@ -30,8 +34,7 @@ from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.task import Future
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -129,20 +132,19 @@ class MotionServer(Node):
         self._next_tick = 0.0
         self._ros_minus_mono = time.time() - time.monotonic()
         self._state: tuple[float, np.ndarray] | None = None
-        self._group = ReentrantCallbackGroup()
         self._setpoint_pub = self.create_publisher(JointState, names.JOINT_SETPOINT,
                                                    qos.COMMAND)
+        self._setpoint = JointState(name=self._joint_names)
         self._plan_pub = self.create_publisher(JointTrajectory, names.PLANNED_TRAJECTORY,
                                                qos.LATCHED)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joint_states,
-                                 qos.STATE, callback_group=self._group)
+                                 qos.STATE)
         self.create_subscription(PoseStamped, names.GOAL_POSE, self._on_goal_pose,
-                                 qos.COMMAND, callback_group=self._group)
+                                 qos.COMMAND)
         self._action = ActionServer(self, ExecuteMotion, names.EXECUTE_MOTION,
                                     execute_callback=self._execute,
                                     goal_callback=self._on_goal,
-                                    cancel_callback=lambda _h: CancelResponse.ACCEPT,
-                                    callback_group=self._group)
+                                    cancel_callback=lambda _h: CancelResponse.ACCEPT)
         self._running = True
         self._thread = threading.Thread(target=self._stream, name="motion_stream",
                                         daemon=True)
@@ -178,18 +180,35 @@ class MotionServer(Node):
     def _begin(self, plan: MotionPlan, owner: str) -> Active:
         """Make ``plan`` the streamed one from the next tick (lock held)."""
         now = time.monotonic()
-        if self._active is None:
+        idle = self._active is None
+        if idle:
             self._next_tick = now
         else:
             self._active.outcome = self._active.outcome or f"preempted by {owner}"
             self._active.done.set()
         active = Active(plan, self._next_tick, owner)
         self._active = active
+        if idle:
+            # The first setpoint goes out now, not when the streaming thread wakes up.
+            self._publish_setpoint(active, self._next_tick)
         self._wake.notify()
         return active
 
+    def _publish_setpoint(self, active: Active, tick: float) -> None:
+        """Publish the plan's state at ``tick`` and advance the schedule (lock held)."""
+        msg = self._setpoint
+        t = tick - active.t0
+        q, v, _ = active.plan.evaluate(t)
+        msg.header.stamp = seconds_to_time(self._ros_time(tick))
+        msg.position = q.tolist()
+        msg.velocity = v.tolist()
+        self._setpoint_pub.publish(msg)
+        self._next_tick = tick + self._dt
+        if t >= active.plan.duration:
+            self._active = None
+            active.done.set()
+
     def _stream(self) -> None:
-        msg = JointState(name=self._joint_names)
         while self._running:
             with self._wake:
                 while self._running and self._active is None:
@@ -202,16 +221,7 @@ class MotionServer(Node):
                 active = self._active
                 if active is None or tick != self._next_tick:
                     continue
-                t = tick - active.t0
-                q, v, _ = active.plan.evaluate(t)
-                msg.header.stamp = seconds_to_time(self._ros_time(tick))
-                msg.position = q.tolist()
-                msg.velocity = v.tolist()
-                self._setpoint_pub.publish(msg)
-                self._next_tick = tick + self._dt
-                if t >= active.plan.duration:
-                    self._active = None
-                    active.done.set()
+                self._publish_setpoint(active, tick)
 
     def _publish_plan(self, active: Active) -> None:
         """The planned trajectory on /kr6/planned_trajectory (call without the lock)."""
@@ -256,16 +266,25 @@ class MotionServer(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _wait_for_state(self) -> None:
+    async def _sleep(self, seconds: float) -> None:
+        """Wait without blocking the (single-threaded) executor."""
+        done = Future()
+        timer = self.create_timer(seconds, lambda: done.done() or done.set_result(None))
+        try:
+            await done
+        finally:
+            self.destroy_timer(timer)
+
+    async def _wait_for_state(self) -> None:
         """Bounded wait for fresh joint states (discovery right after start-up)."""
         deadline = time.monotonic() + STATE_WAIT_S
         while time.monotonic() < deadline and (
                 self._state is None or time.monotonic() - self._state[0] > STATE_MAX_AGE_S):
-            time.sleep(0.02)
+            await self._sleep(0.02)
 
-    def _execute(self, goal_handle) -> ExecuteMotion.Result:
+    async def _execute(self, goal_handle) -> ExecuteMotion.Result:
         result = ExecuteMotion.Result()
-        self._wait_for_state()
+        await self._wait_for_state()
         try:
             segments = [segment_from_msg(s, k) for k, s in enumerate(goal_handle.request.segments)]
             with self._lock:
@@ -286,12 +305,15 @@ class MotionServer(Node):
             result.message = f"internal error: {exc}"
             goal_handle.abort()
             return result
-        return self._follow(goal_handle, active, result)
+        return await self._follow(goal_handle, active, result)
 
-    def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
+    async def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
         start = time.monotonic()
         feedback = ExecuteMotion.Feedback()
-        while not active.done.wait(FEEDBACK_PERIOD_S):
+        while not active.done.is_set():
+            await self._sleep(FEEDBACK_PERIOD_S)
+            if active.done.is_set():
+                break
             if goal_handle.is_cancel_requested and not active.stopping:
                 with self._lock:
                     if self._active is active:
@@ -314,7 +336,7 @@ class MotionServer(Node):
             result.message = active.outcome
             goal_handle.abort()
             return result
-        time.sleep(SETTLE_S)
+        await self._sleep(SETTLE_S)
         overall, on_path, blend_excess = self._deviation(active)
         result.max_path_deviation = overall
         result.max_deviation_on_path = on_path
@@ -389,7 +411,7 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 def main(args: list[str] | None = None) -> None:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    run_node(MotionServer, args, lambda: MultiThreadedExecutor(num_threads=2))
+    run_node(MotionServer, args)
 
 if __name__ == "__main__":
     main()
