@@ -174,16 +174,19 @@ def _quaternion_scalar(R: list[list[float]]) -> tuple[float, float, float, float
     return x / n, y / n, z / n, w / n
 
 
-def pose_from_position_quaternion(p: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
-    """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and xyzw quaternion(s)."""
-    p = _as_array(p, (3,), "position", InvalidPoseError)
-    R = rotation_from_quaternion(quat_xyzw)
-    shape = np.broadcast_shapes(p.shape[:-1], R.shape[:-2])
-    X = np.zeros(shape + (4, 4))
+def _assemble(p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Homogeneous pose(s) (..., 4, 4) of positions (..., 3) and rotations (..., 3, 3)."""
+    X = np.zeros(np.broadcast_shapes(p.shape[:-1], R.shape[:-2]) + (4, 4))
     X[..., :3, :3] = R
     X[..., :3, 3] = p
     X[..., 3, 3] = 1.0
     return X
+
+
+def pose_from_position_quaternion(p: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and xyzw quaternion(s)."""
+    return _assemble(_as_array(p, (3,), "position", InvalidPoseError),
+                     rotation_from_quaternion(quat_xyzw))
 
 
 def position_quaternion_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,14 +241,7 @@ def rpy_from_rotation(R: np.ndarray,
 
 def pose_from_position_rpy(p: np.ndarray, rpy: np.ndarray) -> np.ndarray:
     """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and (roll, pitch, yaw)."""
-    p = _as_array(p, (3,), "position", InvalidPoseError)
-    R = rotation_from_rpy(rpy)
-    shape = np.broadcast_shapes(p.shape[:-1], R.shape[:-2])
-    X = np.zeros(shape + (4, 4))
-    X[..., :3, :3] = R
-    X[..., :3, 3] = p
-    X[..., 3, 3] = 1.0
-    return X
+    return _assemble(_as_array(p, (3,), "position", InvalidPoseError), rotation_from_rpy(rpy))
 
 
 def position_rpy_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
