@@ -27,14 +27,6 @@ X_THESIS = np.array([[0.0123, 0.4827, 0.8757, 0.6299],
                      [0.0, 0.0, 0.0, 1.0]])
 
 
-@pytest.fixture(scope="module")
-def kin() -> Kinematics:
-    return Kinematics()
-
-
-def _random_q(n: int, seed: int = SEED) -> np.ndarray:
-    model = default_model()
-    return np.random.default_rng(seed).uniform(model.q_min, model.q_max, size=(n, 6))
 
 
 def test_thesis_matrix(kin):
@@ -47,12 +39,12 @@ def test_thesis_matrix(kin):
 
 
 @pytest.mark.parametrize("tool", ["none", "milling_spindle"])
-def test_every_frame_matches_pinocchio(tool):
+def test_every_frame_matches_pinocchio(tool, random_q):
     model = default_model()
     kin = Kinematics(model, tool)
     pin_model = build_pinocchio_model(model, tool)
     data = pin_model.createData()
-    Q = _random_q(N_CONFIGURATIONS)
+    Q = random_q(N_CONFIGURATIONS, SEED)
     batches = {name: kin.forward_kinematics_batch(Q, name) for name in kin.frame_names}
     for k, q in enumerate(Q):
         pin.framesForwardKinematics(pin_model, data, q)
@@ -64,14 +56,14 @@ def test_every_frame_matches_pinocchio(tool):
                                        err_msg=name)
 
 
-def test_flange_is_the_dh_chain(kin):
-    Q = _random_q(200)
+def test_flange_is_the_dh_chain(kin, random_q):
+    Q = random_q(200, SEED)
     np.testing.assert_allclose(kin.forward_kinematics_batch(Q, "flange"),
                                dh_chain(kin.model, Q)[:, 5], atol=FRAME_TOL, rtol=0)
 
 
-def test_batch_handles_block_boundaries_and_empty(kin):
-    Q = _random_q(4096 + 3)
+def test_batch_handles_block_boundaries_and_empty(kin, random_q):
+    Q = random_q(4096 + 3, SEED)
     X = kin.forward_kinematics_batch(Q)
     assert X.shape == (4099, 4, 4)
     np.testing.assert_allclose(X[-1], kin.forward_kinematics(Q[-1]), atol=FRAME_TOL, rtol=0)

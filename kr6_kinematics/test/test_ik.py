@@ -23,14 +23,6 @@ NEAR_SINGULAR = 1e-7
 REGULAR_MARGIN = 0.1
 
 
-@pytest.fixture(scope="module")
-def kin() -> Kinematics:
-    return Kinematics()
-
-
-def _random_q(n: int, seed: int = SEED) -> np.ndarray:
-    model = default_model()
-    return np.random.default_rng(seed).uniform(model.q_min, model.q_max, size=(n, 6))
 
 
 def _rx(angle: float) -> np.ndarray:
@@ -59,9 +51,9 @@ def _assert_reproduces(kin: Kinematics, result: IKResult, X: np.ndarray,
         assert s.residual_rotation <= ROTATION_TOL
 
 
-def test_round_trip_10000_configurations(kin):
+def test_round_trip_10000_configurations(kin, random_q):
     """Every solution reproduces the pose; the original q is among them, as is."""
-    Q = _random_q(N_ROUND_TRIP)
+    Q = random_q(N_ROUND_TRIP, SEED)
     X = kin.forward_kinematics_batch(Q)
     all_q, targets, found = [], [], 0
     for q, X_target in zip(Q, X):
@@ -111,9 +103,9 @@ def test_two_pi_equivalents_are_listed(kin):
     np.testing.assert_allclose(result.solutions[0].q, q, atol=JOINT_TOL)
 
 
-def test_eight_distinct_branches_away_from_singularities(kin):
+def test_eight_distinct_branches_away_from_singularities(kin, random_q):
     checked = 0
-    for q in _random_q(300, seed=SEED + 1):
+    for q in random_q(300, SEED + 1):
         report = kin.singularities(q)
         if min(report.wrist_distance, report.shoulder_distance,
                report.elbow_distance) < REGULAR_MARGIN:
@@ -143,8 +135,8 @@ def test_branch_names_describe_the_arm(kin):
     assert flipped.q[4] == pytest.approx(-0.5)
 
 
-def test_batch_agrees_with_single(kin):
-    Q = _random_q(N_BATCH_COMPARE, seed=SEED + 2)
+def test_batch_agrees_with_single(kin, random_q):
+    Q = random_q(N_BATCH_COMPARE, SEED + 2)
     X = kin.forward_kinematics_batch(Q)
     batch = kin.inverse_kinematics_batch(X)
     assert batch.q.shape == (N_BATCH_COMPARE, 8, 6)
@@ -167,9 +159,9 @@ def test_batch_agrees_with_single(kin):
     assert np.all(kin.model.within_limits(batch.q[batch.valid]))
 
 
-def test_batch_ik_tool_and_seed_shapes():
+def test_batch_ik_tool_and_seed_shapes(random_q):
     kin = Kinematics(tool="milling_spindle")
-    Q = _random_q(50, seed=SEED + 3)
+    Q = random_q(50, SEED + 3)
     X = kin.forward_kinematics_batch(Q)
     for seed in (None, np.zeros(6), Q):
         batch = kin.inverse_kinematics_batch(X, seed=seed)
@@ -185,9 +177,9 @@ def test_batch_ik_tool_and_seed_shapes():
         kin.inverse_kinematics_batch(X[0])
 
 
-def test_milling_spindle_round_trip():
+def test_milling_spindle_round_trip(random_q):
     kin = Kinematics(tool="milling_spindle")
-    for q in _random_q(200, seed=SEED + 4):
+    for q in random_q(200, SEED + 4):
         X = kin.forward_kinematics(q)
         result = kin.inverse_kinematics(X, seed=q)
         _assert_reproduces(kin, result, X)
@@ -314,30 +306,30 @@ def test_invalid_inputs(kin):
         kin.inverse_kinematics(np.eye(4), link="link_3")
 
 
-def test_tool_with_rotation_round_trip():
+def test_tool_with_rotation_round_trip(random_q):
     model = default_model()
     X_FT = np.eye(4)
     X_FT[:3, :3] = _rx(0.4) @ _rz(-1.1)
     X_FT[:3, 3] = [0.05, -0.02, 0.2]
     kin = Kinematics(model, Tool("tilted", X_FT))
     flange = Kinematics(model)
-    for q in _random_q(100, seed=SEED + 5):
+    for q in random_q(100, SEED + 5):
         X = kin.forward_kinematics(q)
         np.testing.assert_allclose(X, flange.forward_kinematics(q, "flange") @ X_FT,
                                    atol=1e-12, rtol=0)
         result = kin.inverse_kinematics(X, seed=q)
         _assert_reproduces(kin, result, X)
         np.testing.assert_allclose(result.best().q, q, atol=JOINT_TOL)
-    Q = _random_q(100, seed=SEED + 5)
+    Q = random_q(100, SEED + 5)
     batch = kin.inverse_kinematics_batch(kin.forward_kinematics_batch(Q))
     assert np.all(batch.valid.any(axis=1))
 
 
-def test_configurations_on_the_joint_limits_round_trip(kin):
+def test_configurations_on_the_joint_limits_round_trip(kin, random_q):
     """q exactly on a limit comes back as is (values within LIMIT_TOLERANCE are clamped)."""
     rng = np.random.default_rng(SEED + 6)
     limits = np.array([kin.model.q_min, kin.model.q_max])
-    for q in _random_q(500, seed=SEED + 6):
+    for q in random_q(500, SEED + 6):
         joint = rng.integers(6)
         q[joint] = limits[rng.integers(2), joint]
         result = kin.inverse_kinematics(kin.forward_kinematics(q), seed=q)

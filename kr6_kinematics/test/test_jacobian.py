@@ -39,27 +39,23 @@ def _finite_difference_jacobian(kin: Kinematics, q: np.ndarray, link: str) -> np
     return J
 
 
-def _random_q(n: int) -> np.ndarray:
-    model = default_model()
-    return np.random.default_rng(SEED).uniform(model.q_min, model.q_max, size=(n, 6))
-
 
 @pytest.mark.parametrize("tool", ["none", "milling_spindle"])
-def test_jacobian_matches_finite_differences(tool):
+def test_jacobian_matches_finite_differences(tool, random_q):
     kin = Kinematics(tool=tool)
-    for q in _random_q(N_CONFIGURATIONS):
+    for q in random_q(N_CONFIGURATIONS, SEED):
         for link in FRAMES:
             np.testing.assert_allclose(kin.jacobian(q, link),
                                        _finite_difference_jacobian(kin, q, link),
                                        atol=FD_TOL, rtol=0, err_msg=link)
 
 
-def test_jacobian_matches_pinocchio():
+def test_jacobian_matches_pinocchio(random_q):
     model = default_model()
     kin = Kinematics(model, "milling_spindle")
     pin_model = build_pinocchio_model(model, "milling_spindle")
     data = pin_model.createData()
-    for q in _random_q(N_CONFIGURATIONS):
+    for q in random_q(N_CONFIGURATIONS, SEED):
         pin.computeJointJacobians(pin_model, data, q)
         pin.updateFramePlacements(pin_model, data)
         for link in FRAMES:
