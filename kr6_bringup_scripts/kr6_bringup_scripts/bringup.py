@@ -196,6 +196,16 @@ def _read_state(runs_dir: Path) -> tuple[Path, dict]:
             from None
 
 
+def _current_stack(runs_dir: Path) -> tuple[list[NodeRecord], int] | None:
+    """The nodes and domain of the newest stack, or None (said on stderr)."""
+    try:
+        _, state = _read_state(runs_dir)
+    except BringupError as exc:
+        print(exc, file=sys.stderr)
+        return None
+    return [NodeRecord(**n) for n in state["nodes"]], state["domain_id"]
+
+
 def print_table(records: list[NodeRecord], domain_id: int) -> None:
     print(f"ROS_DOMAIN_ID={domain_id}")
     print(f"{'node':<30} {'pid':>8} {'state':<8} {'ready (s)':>9}")
@@ -207,13 +217,11 @@ def print_table(records: list[NodeRecord], domain_id: int) -> None:
 
 def status(runs_dir: Path) -> int:
     """Print the table of the current stack; 1 if any node is dead, 2 if none is up."""
-    try:
-        _, state = _read_state(runs_dir)
-    except BringupError as exc:
-        print(exc, file=sys.stderr)
+    stack = _current_stack(runs_dir)
+    if stack is None:
         return 2
-    records = [NodeRecord(**n) for n in state["nodes"]]
-    print_table(records, state["domain_id"])
+    records, domain_id = stack
+    print_table(records, domain_id)
     dead = [r.name for r in records if not pid_alive(r.pid)]
     if dead:
         print(f"not running: {', '.join(dead)}", file=sys.stderr)
@@ -223,12 +231,10 @@ def status(runs_dir: Path) -> int:
 
 def down(runs_dir: Path) -> int:
     """SIGINT every node (recorder last, so bags close with everything), then SIGTERM."""
-    try:
-        _, state = _read_state(runs_dir)
-    except BringupError as exc:
-        print(exc, file=sys.stderr)
+    stack = _current_stack(runs_dir)
+    if stack is None:
         return 0
-    records = [NodeRecord(**n) for n in state["nodes"]]
+    records = stack[0]
     ordered = [r for r in records if r.name != "kr6_record"] + \
               [r for r in records if r.name == "kr6_record"]
     ok = True
