@@ -2,10 +2,12 @@
 
 Prints the core figures of :mod:`bench_motion_core` (planning time per PTP / LIN / CIRC
 segment, ruckig's own calculate as the baseline), then with the whole stack running
-(sim_robot, kinematics_server, motion_server, dynamics_server, recorder): the period of
-/kr6/joint_setpoint at a subscriber and of its stamps over ``--stream-seconds`` of
-continuous motion (target: p50 within 1 % of 4 ms), and the latency from publishing a
-goal pose to the first setpoint of its motion (target <= 10 ms p50).
+(sim_robot, kinematics_server, motion_server, dynamics_server, recorder), over
+``--stream-seconds`` of continuous motion, the period of /kr6/joint_setpoint three ways:
+as published by the streaming loop (the DDS source timestamps), as received at a
+subscriber (DDS receive timestamps), and of the setpoints' own stamps (target: the
+streaming loop's period p50 within 1 % of 4 ms); and the latency from publishing a goal
+pose to the first setpoint of its motion (target <= 10 ms p50).
 """
 
 from __future__ import annotations
@@ -46,11 +48,14 @@ def main() -> None:
                                      session.env, session.log_dir)
         session.processes.append(recorder)
         states: list[JointState] = []
-        arrivals: list[tuple[float, float]] = []
+        # (callback time, stamp, DDS source time, DDS receive time), s
+        arrivals: list[tuple[float, float, float, float]] = []
         node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
         node.create_subscription(
             JointState, names.JOINT_SETPOINT,
-            lambda m: arrivals.append((time.time(), time_to_seconds(m.header.stamp))),
+            lambda m, info: arrivals.append((time.time(), time_to_seconds(m.header.stamp),
+                                             info["source_timestamp"] * 1e-9,
+                                             info["received_timestamp"] * 1e-9)),
             qos.STATE)
         goal_pub = node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
         ready = spin_until(executor, lambda: bool(states) and goal_pub.get_subscription_count()
@@ -108,18 +113,22 @@ def main() -> None:
         spin_until(executor, result.done, args.stream_seconds * 3 + 30)
         print(f"program of {len(segments)} PTP segments: "
               f"{result.result().result.message if result.done() else 'no result'}")
-        rx = np.array([a[0] for a in arrivals])
-        stamps = np.array([a[1] for a in arrivals])
-        d_rx, d_st = np.diff(rx), np.diff(stamps)
-        p50 = float(np.median(d_rx))
-        print(f"setpoints received: {len(rx)}; period at the subscriber p50 {p50 * 1e3:.3f} ms, "
-              f"p99 {np.percentile(d_rx, 99) * 1e3:.3f} ms, max {d_rx.max() * 1e3:.1f} ms "
-              f"(target p50 within 1 % of 4 ms) {verdict(abs(p50 - NOMINAL_PERIOD_S) <= 4e-5)}")
+        columns = np.array(arrivals)
+        d_cb, d_st, d_src, d_rx = np.diff(columns, axis=0).T
+        print(f"setpoints received: {len(columns)}")
+        for label, d in (("published (DDS source time)", d_src),
+                         ("received (DDS receive time)", d_rx),
+                         ("subscriber callback (Python)", d_cb)):
+            print(f"  period {label:<29} p50 {np.median(d) * 1e3:.3f} ms, p99 "
+                  f"{np.percentile(d, 99) * 1e3:.3f} ms, max {d.max() * 1e3:.1f} ms")
+        p50 = float(np.median(d_src))
+        print(f"streaming loop period p50 {p50 * 1e3:.3f} ms (target within 1 % of 4 ms) "
+              f"{verdict(abs(p50 - NOMINAL_PERIOD_S) <= 0.01 * NOMINAL_PERIOD_S)}")
         print(f"setpoint stamps: period p50 {np.median(d_st) * 1e3:.3f} ms, max "
               f"{d_st.max() * 1e3:.3f} ms (absolute-time schedule: no tick skipped "
               f"{verdict(d_st.max() < 1.5 * NOMINAL_PERIOD_S)})")
-        late = d_rx > 0.010
-        print(f"host stalls seen by the subscriber (> 10 ms gaps): {int(late.sum())}, "
+        late = d_src > 0.010
+        print(f"host stalls seen by the streaming loop (> 10 ms gaps): {int(late.sum())}, "
               f"caught up by absolute-time scheduling")
         recorder.stop()
 

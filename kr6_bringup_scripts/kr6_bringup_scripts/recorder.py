@@ -10,9 +10,10 @@ Records every topic (or the listed / matching ones), including topics that appea
 (the graph is polled every 0.5 s). Each topic is subscribed with ``raw=True`` (CDR bytes,
 no deserialisation), depth ``qos.RECORDER_DEPTH``, reliability and durability adapted to
 its publishers (transient local if all publishers are: ``/robot_description``,
-``/tf_static``). Subscriptions are not run by the executor: a 50 ms timer takes every
-waiting message straight into the :class:`~kr6_bringup_scripts.bag_writer.BagWriter`
-(a quarter of the CPU of one executor callback per message). ``log_time`` is the DDS
+``/tf_static``). Subscriptions are not run by the executor: a drain thread takes every
+waiting message each 50 ms straight into the
+:class:`~kr6_bringup_scripts.bag_writer.BagWriter` (a quarter of the CPU of one executor
+callback per message); the executor only polls the graph and serves parameters. ``log_time`` is the DDS
 receive time, ``publish_time`` the DDS source time.
 
 Unless ``--no-tf``, and as long as nobody else publishes ``/tf`` (``/tf_static``), the
@@ -32,10 +33,12 @@ import argparse
 import copy
 import importlib
 import json
+import math
 import re
 import signal
 import struct
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +64,7 @@ from kr6_description.ros.qos import RECORDER
 
 DRAIN_PERIOD_S = 0.05
 DISCOVERY_PERIOD_S = 0.5
+DRAIN_JOIN_TIMEOUT_S = 5.0
 TF_PERIOD_S = 0.01
 #: Bound of one drain of one subscription (more than a second of 1 kHz data).
 MAX_TAKE_PER_DRAIN = 5000
@@ -135,12 +139,30 @@ def joint_state_positions(data: bytes) -> tuple[bytes, list[str], tuple[float, .
     return raw_names, names, positions
 
 
+#: Unit axis of each Pinocchio revolute joint model.
+_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
+                  "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+def _quaternion_left_matrices(Q: Any) -> Any:
+    """(N, 4, 4) matrices L with L @ b = Q ⊗ b (Hamilton product, quaternions x, y, z, w)."""
+    import numpy as np
+    x, y, z, w = Q.T
+    return np.stack([np.stack([w, -z, y, x], axis=-1), np.stack([z, w, -x, y], axis=-1),
+                     np.stack([-y, x, w, z], axis=-1), np.stack([-x, -y, -z, w], axis=-1)],
+                    axis=1)
+
+
 class JointStateTf:
     """``/tf`` and ``/tf_static`` of the KR 6-2 from joint states, as CDR bytes.
 
     Dynamic transforms ``X_{parent,child}`` of base_link -> link_1 -> ... -> link_6 (URDF
-    link i sits on joint_a{i}); static link_6 -> flange and flange -> tool0. Poses come
-    from Pinocchio's frame placements in base_link; quaternions are (x, y, z, w).
+    link i sits on joint_a{i}): ``X_{i-1,i}(q_i) = X_placement,i · Rot(axis_i, q_i)``, so the
+    translation is the joint placement's and the rotation ``Q_placement,i ⊗ Q(axis_i,
+    q_i)``, quaternions (x, y, z, w), all six at once with numpy. The CDR bytes are a
+    template serialized once by rclpy; per message only the stamps and the 7 doubles of
+    each transform are packed in (a tenth of filling and serializing a message). Static
+    link_6 -> flange and flange -> tool0 come from Pinocchio's frame placements.
     """
 
     def __init__(self, model: Any = None, period_s: float = TF_PERIOD_S) -> None:
@@ -152,41 +174,89 @@ class JointStateTf:
         from kr6_description import default_model
         from kr6_description.pinocchio_model import build_pinocchio_model
 
-        self._np, self._pin = np, pin
+        self._np = np
         self.model = model or default_model()
-        self._pin_model = build_pinocchio_model(self.model, rotor_inertia=False)
-        self._data = self._pin_model.createData()
+        pin_model = build_pinocchio_model(self.model, rotor_inertia=False)
         self._period_ns = int(period_s * 1e9)
         self._last_stamp: int | None = None
-        self._joint_ids = [self._pin_model.getJointId(n) for n in self.model.joint_names]
-        self._q_index = [self._pin_model.joints[j].idx_q for j in self._joint_ids]
         self._order_cache: dict[bytes, list[int] | None] = {}
+        joint_ids = [pin_model.getJointId(n) for n in self.model.joint_names]
+        axes, placements = [], []
+        for j in joint_ids:
+            kind = pin_model.joints[j].shortname()
+            if kind not in _REVOLUTE_AXES:
+                raise RecorderError(f"/tf: joint {pin_model.names[j]} is a {kind}, "
+                                    f"not a revolute joint about x, y or z")
+            axes.append(_REVOLUTE_AXES[kind])
+            placements.append(pin.SE3ToXYZQUAT(pin_model.jointPlacements[j]))
+        placements = np.array(placements)
+        # Q_i = L(Q_placement,i) @ (axis_i sin(q_i/2), cos(q_i/2)): linear in (sin, cos),
+        # so all six quaternions are one (4n x 2n) matrix times (s_1, c_1, ..., s_n, c_n).
+        L = _quaternion_left_matrices(placements[:, 3:])
+        n = len(joint_ids)
+        self._A = np.zeros((4 * n, 2 * n))
+        for i in range(n):
+            self._A[4 * i:4 * i + 4, 2 * i] = L[i, :, :3] @ np.array(axes[i])
+            self._A[4 * i:4 * i + 4, 2 * i + 1] = L[i, :, 3]
+        self._translations = [tuple(p) for p in placements[:, :3].tolist()]
+
         links = [self.model.base_frame, *self.model.link_names]
-        self._msg = TFMessage(transforms=[TransformStamped() for _ in range(6)])
-        for i, t in enumerate(self._msg.transforms):
+        msg = TFMessage(transforms=[TransformStamped() for _ in range(len(joint_ids))])
+        for i, t in enumerate(msg.transforms):
             t.header.frame_id, t.child_frame_id = links[i], links[i + 1]
-        self._q = np.zeros(self._pin_model.nq)
-        pin.framesForwardKinematics(self._pin_model, self._data, self._q)
-        oMf = self._data.oMf
-        link6, flange, tool = (self._frame(n) for n in (self.model.link_names[5],
-                                                       self.model.flange_frame,
-                                                       self.model.tool_frame))
+            t.header.stamp.sec, t.header.stamp.nanosec = i + 1, 2 * i + 1
+            self._fill(t, [float(10 * i + k) for k in range(7)])
+        self._template = bytearray(serialize(msg, cdr_length(msg)))
+        self._layout(msg)
+
+        data = pin_model.createData()
+        pin.framesForwardKinematics(pin_model, data, np.zeros(pin_model.nq))
+        oMf = data.oMf
+        link6, flange, tool = (pin_model.getFrameId(n) for n in (
+            self.model.link_names[5], self.model.flange_frame, self.model.tool_frame))
         self._static = TFMessage(transforms=[TransformStamped(), TransformStamped()])
         for t, (parent, child, name_p, name_c) in zip(
                 self._static.transforms,
                 [(link6, flange, self.model.link_names[5], self.model.flange_frame),
                  (flange, tool, self.model.flange_frame, self.model.tool_frame)]):
             t.header.frame_id, t.child_frame_id = name_p, name_c
-            self._fill(t, oMf[parent].inverse() * oMf[child])
-        # Frame names never change, so neither do the CDR lengths.
-        self._msg_length = cdr_length(self._msg)
+            self._fill(t, pin.SE3ToXYZQUAT(oMf[parent].inverse() * oMf[child]).tolist())
         self._static_length = cdr_length(self._static)
 
-    def _frame(self, name: str) -> int:
-        return self._pin_model.getFrameId(name)
+    def _layout(self, msg: Any) -> None:
+        """Offsets of each transform's stamp and doubles in the CDR template (XCDR1,
+        alignment from the body after the 4-byte encapsulation header; padding zeroed),
+        checked against the values the template was serialized with."""
+        order = "<" if self._template[1] & 1 else ">"
+        self._stamp_fmt = struct.Struct(order + "iI")
+        self._doubles_fmt = struct.Struct(order + "7d")
+        body = 4
 
-    def _fill(self, t: Any, X: Any) -> None:
-        px, py, pz, x, y, z, w = self._pin.SE3ToXYZQUAT(X).tolist()
+        def align(offset: int, size: int) -> int:
+            aligned = body + (offset - body + size - 1) // size * size
+            self._template[offset:aligned] = bytes(aligned - offset)   # zero padding
+            return aligned
+
+        offset = body + 4                                    # sequence length
+        self._stamp_offsets, self._doubles_offsets = [], []
+        for t in msg.transforms:
+            offset = align(offset, 4)
+            self._stamp_offsets.append(offset)
+            offset += 8
+            for text in (t.header.frame_id, t.child_frame_id):
+                offset = align(offset, 4) + 4 + len(text.encode("utf-8")) + 1
+            offset = align(offset, 8)
+            self._doubles_offsets.append(offset)
+            offset += 56
+        for i, (s, d) in enumerate(zip(self._stamp_offsets, self._doubles_offsets)):
+            if self._stamp_fmt.unpack_from(self._template, s) != (i + 1, 2 * i + 1) or \
+                    self._doubles_fmt.unpack_from(self._template, d) != \
+                    tuple(float(10 * i + k) for k in range(7)) or offset != len(self._template):
+                raise RecorderError("/tf: unexpected CDR layout of tf2_msgs/msg/TFMessage")
+
+    @staticmethod
+    def _fill(t: Any, values: Sequence[float]) -> None:
+        px, py, pz, x, y, z, w = values
         translation, rotation = t.transform.translation, t.transform.rotation
         translation.x, translation.y, translation.z = px, py, pz
         rotation.x, rotation.y, rotation.z, rotation.w = x, y, z, w
@@ -207,6 +277,11 @@ class JointStateTf:
             self._order_cache[raw_names] = None if -1 in order else order
         return self._order_cache[raw_names]
 
+    def throttled(self, stamp_ns: int) -> bool:
+        """True if a /tf for this stamp would come less than ``period_s`` after the last."""
+        last = self._last_stamp
+        return last is not None and 0 <= stamp_ns - last < self._period_ns - 500_000
+
     def from_joint_state(self, data: bytes, log_time: int) -> bytes | None:
         """``/tf`` bytes for a JointState (CDR), or None when throttled or incomplete.
 
@@ -214,27 +289,26 @@ class JointStateTf:
         per ``period_s``; raises on a malformed message (the caller counts it).
         """
         stamp = header_stamp_ns(data) or log_time
-        if self._last_stamp is not None and \
-                0 <= stamp - self._last_stamp < self._period_ns - 500_000:
+        if self.throttled(stamp):
             return None
         raw_names, names_, positions = joint_state_positions(data)
         order = self._order(raw_names, names_)
         if order is None or len(positions) < len(names_):
             return None
-        q = self._q
-        for i, k in zip(self._q_index, order):
-            q[i] = positions[k]
-        if not self._np.all(self._np.isfinite(q)):
+        half = [positions[k] * 0.5 for k in order]
+        if not all(map(math.isfinite, half)):
             return None
         self._last_stamp = stamp
-        # liMi: pose of each joint frame (= URDF link i) in its parent's, X_{i-1,i}(q_i).
-        self._pin.forwardKinematics(self._pin_model, self._data, q)
-        liMi = self._data.liMi
+        sin, cos = math.sin, math.cos
+        quaternions = (self._A @ self._np.array(
+            [f(h) for h in half for f in (sin, cos)])).tolist()
+        buf, stamp_fmt, doubles_fmt = self._template, self._stamp_fmt, self._doubles_fmt
         sec, nanosec = divmod(stamp, 10**9)
-        for t, joint in zip(self._msg.transforms, self._joint_ids):
-            t.header.stamp.sec, t.header.stamp.nanosec = sec, nanosec
-            self._fill(t, liMi[joint])
-        return serialize(self._msg, self._msg_length)
+        for i, (s, d, p) in enumerate(zip(self._stamp_offsets, self._doubles_offsets,
+                                          self._translations)):
+            stamp_fmt.pack_into(buf, s, sec, nanosec)
+            doubles_fmt.pack_into(buf, d, *p, *quaternions[4 * i:4 * i + 4])
+        return bytes(buf)
 
 
 def offered_qos(profile: QoSProfile) -> OfferedQos:
@@ -332,16 +406,22 @@ class Recorder(Node):
         self._tf_errors = 0
         self._errors = 0
         self.closed = False
+        # The drain thread and discovery (executor thread) share subscriptions and writer.
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
         self._discover()
         self.create_timer(DISCOVERY_PERIOD_S, self._on_discover)
-        self.create_timer(DRAIN_PERIOD_S, self._on_drain)
+        self._drainer = threading.Thread(target=self._drain_loop, name="bag-drain",
+                                         daemon=True)
+        self._drainer.start()
         self.get_logger().info(f"recording to {writer.base}")
 
     # ----------------------------------------------------------------- graph
 
     def _on_discover(self) -> None:
         try:
-            self._discover()
+            with self._lock:
+                self._discover()
         except Exception as exc:      # noqa: BLE001 -- never let a callback raise
             self._report_error(f"topic discovery failed: {exc!r}")
 
@@ -398,12 +478,18 @@ class Recorder(Node):
 
     # ----------------------------------------------------------------- data
 
-    def _on_drain(self) -> None:
-        try:
-            self.drain()
-            self.writer.tick()
-        except Exception as exc:      # noqa: BLE001 -- never let a callback raise
-            self._report_error(f"writing the bag failed: {exc!r}")
+    def _drain_loop(self) -> None:
+        """Every ``DRAIN_PERIOD_S``: take what waits into the writer (own thread, no executor
+        round per wake-up: a third of the recorder's CPU at 1 kHz)."""
+        while not self._stop.wait(DRAIN_PERIOD_S):
+            with self._lock:
+                if self.closed:
+                    return
+                try:
+                    self.drain()
+                    self.writer.tick()
+                except Exception as exc:  # noqa: BLE001 -- keep recording what we can
+                    self._report_error(f"writing the bag failed: {exc!r}")
 
     def drain(self) -> int:
         """Take every waiting message of every subscription into the writer."""
@@ -416,8 +502,9 @@ class Recorder(Node):
         writer, gaps, topic_id = self.writer, rec.gaps, rec.topic_id
         handle = rec.subscription.handle
         msg_type = rec.subscription.msg_type
-        is_joint_states = self._tf is not None and rec.name == names.JOINT_STATES and \
-            rec.type == JOINT_STATE_TYPE
+        tf = self._tf if rec.name == names.JOINT_STATES and rec.type == JOINT_STATE_TYPE \
+            else None
+        has_header = rec.has_header
         count = 0
         with handle:
             while count < MAX_TAKE_PER_DRAIN:
@@ -435,9 +522,9 @@ class Recorder(Node):
                 publish_time = info.get("source_timestamp") or log_time
                 sequence = info.get("publication_sequence_number") or 0
                 writer.write(topic_id, data, log_time, publish_time, sequence)
-                gaps.observe(sequence, header_stamp_ns(data) if rec.has_header else None,
-                             rec.single_publisher)
-                if is_joint_states:
+                stamp = header_stamp_ns(data) if has_header else None
+                gaps.observe(sequence, stamp, rec.single_publisher)
+                if tf is not None and not tf.throttled(stamp or log_time):
                     self._write_tf(data, log_time, publish_time)
         return count
 
@@ -498,12 +585,15 @@ class Recorder(Node):
         """Take the last messages, close the bag, print and save the summary; idempotent."""
         if self.closed:
             return None
-        self.closed = True
-        try:
-            self.drain()
-        except Exception as exc:      # noqa: BLE001 -- still close what we have
-            self._report_error(f"final drain failed: {exc!r}")
-        self.writer.close()
+        self._stop.set()
+        self._drainer.join(timeout=DRAIN_JOIN_TIMEOUT_S)
+        with self._lock:
+            self.closed = True
+            try:
+                self.drain()
+            except Exception as exc:  # noqa: BLE001 -- still close what we have
+                self._report_error(f"final drain failed: {exc!r}")
+            self.writer.close()
         summary = self.summary()
         path = summary_path(self.writer.base)
         try:

@@ -78,6 +78,7 @@ def test_tf_from_joint_states_matches_dh_chain_and_is_throttled():
         data = tf.from_joint_state(serialize(msg), 0)
         assert data is not None
         out = deserialize_message(data, TFMessage)
+        assert len(serialize(out)) == len(data)   # exact CDR length, nothing after
         X_BF = np.eye(4)
         for t in out.transforms:
             X_BF = X_BF @ _pose(t.transform)
