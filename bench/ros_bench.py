@@ -20,6 +20,7 @@ from kr6_bringup_scripts.processes import NodeProcess, node_command
 from kr6_description.ros.client import call_service
 
 TRIGGER_SCRIPT = Path(__file__).with_name("trigger_server.py")
+CANNED_SCRIPT = Path(__file__).with_name("canned_servers.py")
 WARMUP_CALLS = 50
 SERVER_TIMEOUT_S = 20.0
 
@@ -58,6 +59,12 @@ class BenchSession:
 
     def start_trigger_server(self) -> NodeProcess:
         proc = NodeProcess.start("trigger_server", [sys.executable, str(TRIGGER_SCRIPT)],
+                                 self.env, self.log_dir)
+        self.processes.append(proc)
+        return proc
+
+    def start_canned_servers(self) -> NodeProcess:
+        proc = NodeProcess.start("canned_servers", [sys.executable, str(CANNED_SCRIPT)],
                                  self.env, self.log_dir)
         self.processes.append(proc)
         return proc

@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import rclpy
-from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
@@ -60,6 +59,7 @@ from kr6_bringup_scripts.bag_writer import (DURATION_INFINITE_NS, TF_QOS, TF_STA
 from kr6_bringup_scripts.msg_definitions import (MessageDefinitionError, MessageDefinitions,
                                                  canonical_type_name, split_type_name)
 from kr6_description.ros import names
+from kr6_description.ros.service_thread import NotForTheExecutor
 from kr6_description.ros.qos import RECORDER
 
 DRAIN_PERIOD_S = 0.05
@@ -356,19 +356,6 @@ def message_class(type_name: str) -> type:
         raise MessageDefinitionError(f"no Python type support for {type_name}: {exc}") from None
 
 
-class _Polled(CallbackGroup):
-    """Entities the executor never waits on or runs: their owner takes their data."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
-
-
 @dataclass
 class _Recorded:
     name: str
@@ -394,7 +381,7 @@ class Recorder(Node):
         self.writer = writer
         self.selection = selection
         self._definitions = MessageDefinitions()
-        self._polled = _Polled()
+        self._polled = NotForTheExecutor()
         self._recorded: list[_Recorded] = []
         self._ignored: set[str] = set()
         self._tf = JointStateTf() if synthesize_tf else None

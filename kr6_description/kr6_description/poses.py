@@ -49,13 +49,24 @@ class PoseError:
     rotation: float | np.ndarray
 
 
+#: Arrays up to this size are checked for NaN/inf in plain Python (numpy's per-call
+#: overhead dominates below it).
+_SMALL_ARRAY = 64
+
+
+def _all_finite(array: np.ndarray) -> bool:
+    if array.size <= _SMALL_ARRAY:
+        return all(map(math.isfinite, array.ravel().tolist()))
+    return bool(np.isfinite(array).all())
+
+
 def _as_array(value: np.ndarray, tail: tuple[int, ...], what: str,
               error: type[ValueError]) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape[array.ndim - len(tail):] != tail or array.ndim < len(tail):
         raise error(f"{what}: expected shape (..., {', '.join(map(str, tail))}), "
                     f"got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not _all_finite(array):
         raise error(f"{what}: contains NaN or infinity")
     return array
 
@@ -189,10 +200,47 @@ def pose_from_position_quaternion(p: np.ndarray, quat_xyzw: np.ndarray) -> np.nd
                      rotation_from_quaternion(quat_xyzw))
 
 
+def pose_from_floats(px: float, py: float, pz: float, x: float, y: float, z: float,
+                     w: float, tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
+    """X (4, 4) of a position (m) and an xyzw quaternion given as floats (renormalised).
+
+    The single-pose path of :func:`pose_from_position_quaternion` in plain Python (for
+    message fields); raises :class:`InvalidPoseError` on NaN/inf and
+    :class:`InvalidQuaternionError` on a norm off 1 by more than ``tol``.
+    """
+    if not all(map(math.isfinite, (px, py, pz, x, y, z, w))):
+        raise InvalidPoseError("pose: contains NaN or infinity")
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if abs(norm - 1.0) > tol:
+        raise InvalidQuaternionError(
+            f"quaternion_xyzw: norm is {norm:.9g}, expected 1 within {tol:g}")
+    r0, r1, r2 = _rotation_scalar(x / norm, y / norm, z / norm, w / norm)
+    return np.array([[*r0, px], [*r1, py], [*r2, pz], [0.0, 0.0, 0.0, 1.0]])
+
+
 def position_quaternion_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(position (..., 3) in m, unit xyzw quaternion (..., 4) with w >= 0) of pose(s) X."""
     X = _as_array(X, (4, 4), "pose", InvalidPoseError)
+    if X.ndim == 2:
+        values = position_quaternion_floats(X)
+        return np.array(values[:3]), np.array(values[3:])
     return X[..., :3, 3].copy(), quaternion_from_rotation(X[..., :3, :3])
+
+
+def position_quaternion_floats(X: np.ndarray) -> tuple[float, ...]:
+    """(px, py, pz, qx, qy, qz, qw) of one pose X (4, 4) as Python floats (m; w >= 0).
+
+    The single-pose path of :func:`position_quaternion_from_pose` without numpy, for
+    filling messages; raises :class:`InvalidPoseError` on a bad shape or NaN/inf.
+    """
+    if not (type(X) is np.ndarray and X.shape == (4, 4)):
+        X = np.asarray(X, dtype=float)
+        if X.shape != (4, 4):
+            raise InvalidPoseError(f"pose: expected shape (4, 4), got {X.shape}")
+    (r0, r1, r2, _last) = X.tolist()
+    if not all(map(math.isfinite, (*r0, *r1, *r2))):
+        raise InvalidPoseError("pose: contains NaN or infinity")
+    return (r0[3], r1[3], r2[3], *_quaternion_scalar([r0[:3], r1[:3], r2[:3]]))
 
 
 def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:

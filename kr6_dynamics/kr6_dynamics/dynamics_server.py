@@ -3,7 +3,8 @@
 Returns the total joint effort and its parts (gravity, Coriolis/centrifugal, friction)
 and the mass matrix, from the Pinocchio fast path of :mod:`kr6_dynamics.dynamics`.
 A bad request (wrong lengths, NaN/inf, gravity not of length 3) is answered with
-INVALID_ROBOT_STATE and a message; the node keeps serving.
+INVALID_ROBOT_STATE and a message; the node keeps serving. The service is answered
+from a thread of its own (:class:`kr6_description.ros.service_thread.ServiceThread`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from rclpy.node import Node
 
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names
+from kr6_description.ros.service_thread import ServiceThread
 from kr6_description.ros.conversions import (MessageConversionError, vector_from_field,
                                              wrench_to_array)
 from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
@@ -61,7 +63,10 @@ class DynamicsServer(Node):
                 description="Tool mounted on the flange (tool wrench acts at its TCP); "
                             "empty = the parameter file's default", read_only=True)).value
         self._dynamics = Dynamics(tool=tool or None)
-        self.create_service(GetInverseDynamics, names.COMPUTE_INVERSE_DYNAMICS, self._serve)
+        self._service_thread = ServiceThread(self, "dynamics_services")
+        self._service_thread.create_service(GetInverseDynamics, names.COMPUTE_INVERSE_DYNAMICS,
+                                            self._serve)
+        self._service_thread.start()
 
     def _serve(self, request: GetInverseDynamics.Request,
                response: GetInverseDynamics.Response) -> GetInverseDynamics.Response:
@@ -72,6 +77,10 @@ class DynamicsServer(Node):
             response.error_code.val = ErrorCodes.FAILURE
             response.message = f"internal error: {exc}"
             return response
+
+    def destroy_node(self) -> None:
+        self._service_thread.stop()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -10,6 +10,10 @@ an error code and a message saying what was wrong, and the node keeps serving:
 * quaternion norm off by more than 1e-6, NaN/inf in a pose → INVALID_GOAL
 * pose out of reach → NO_IK_SOLUTION; reachable only outside the joint limits →
   JOINT_LIMITS_VIOLATED (the out-of-limit solutions are still listed when asked for)
+
+Both services are answered from a thread of their own
+(:class:`kr6_description.ros.service_thread.ServiceThread`: no executor round per
+request); parameters stay with the executor.
 """
 
 from __future__ import annotations
@@ -20,8 +24,9 @@ from rclpy.node import Node
 
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros import names
-from kr6_description.ros.conversions import (MessageConversionError, joint_state_from_arrays,
-                                             matrix_from_pose, pose_from_matrix,
+from kr6_description.ros.service_thread import ServiceThread
+from kr6_description.ros.conversions import (MessageConversionError, fill_pose,
+                                             joint_state_from_arrays, matrix_from_pose,
                                              q_from_joint_state)
 from kr6_interfaces.msg import ErrorCodes, IKSolution
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
@@ -62,7 +67,8 @@ def compute_fk(kin: Kinematics, req: GetPositionFK.Request,
             X = kin.forward_kinematics(q, link)
         except UnknownLinkError as exc:
             raise RequestError(ErrorCodes.INVALID_LINK_NAME, str(exc)) from None
-        pose = PoseStamped(pose=pose_from_matrix(X))
+        pose = PoseStamped()
+        fill_pose(pose.pose, X)
         pose.header.frame_id = base
         pose.header.stamp = req.header.stamp
         poses.append(pose)
@@ -114,8 +120,10 @@ class KinematicsServer(Node):
                 description="Tool mounted on the flange (defines tool0); empty = the "
                             "parameter file's default", read_only=True)).value
         self._kin = Kinematics(tool=tool or None)
-        self.create_service(GetPositionFK, names.COMPUTE_FK, self._fk)
-        self.create_service(GetPositionIK, names.COMPUTE_IK, self._ik)
+        self._service_thread = ServiceThread(self, "kinematics_services")
+        self._service_thread.create_service(GetPositionFK, names.COMPUTE_FK, self._fk)
+        self._service_thread.create_service(GetPositionIK, names.COMPUTE_IK, self._ik)
+        self._service_thread.start()
         self.get_logger().info(f"serving {names.COMPUTE_FK} and {names.COMPUTE_IK} "
                                f"(tool '{self._kin.tool.name}')")
 
@@ -138,6 +146,10 @@ class KinematicsServer(Node):
 
     def _ik(self, req: GetPositionIK.Request, res: GetPositionIK.Response):
         return self._answer(compute_ik, req, res)
+
+    def destroy_node(self) -> None:
+        self._service_thread.stop()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

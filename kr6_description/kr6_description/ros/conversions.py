@@ -16,9 +16,9 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, TransformStamped, Wrench
 from sensor_msgs.msg import JointState
 
-from kr6_description.poses import (UNIT_QUATERNION_TOLERANCE, InvalidQuaternionError,
-                                   check_unit_quaternion, pose_from_position_quaternion,
-                                   position_quaternion_from_pose)
+from kr6_description.poses import (UNIT_QUATERNION_TOLERANCE, InvalidPoseError,
+                                   InvalidQuaternionError, pose_from_floats,
+                                   position_quaternion_floats)
 
 N_JOINTS = 6
 
@@ -41,11 +41,11 @@ def vector_from_field(values: Sequence[float], field: str, length: int = N_JOINT
         return np.zeros(length) if empty is None else np.array(empty, dtype=float)
     if len(values) != length:
         raise MessageConversionError(field, f"expected {length} values, got {len(values)}")
-    array = np.array(values, dtype=float)
-    if not np.isfinite(array).all():
-        bad = int(np.flatnonzero(~np.isfinite(array))[0])
-        raise MessageConversionError(field, f"value {bad} is {array[bad]} (NaN or infinity)")
-    return array
+    floats = [float(v) for v in values]
+    if not all(map(math.isfinite, floats)):
+        bad = next(i for i, v in enumerate(floats) if not math.isfinite(v))
+        raise MessageConversionError(field, f"value {bad} is {floats[bad]} (NaN or infinity)")
+    return np.array(floats)
 
 
 def q_from_joint_state(msg: JointState, joint_names: Sequence[str],
@@ -78,11 +78,11 @@ def q_from_joint_state(msg: JointState, joint_names: Sequence[str],
     missing = [n for n in joint_names if n not in index]
     if missing:
         raise MessageConversionError(f"{field}.name", f"joint '{missing[0]}' is missing")
-    q = np.array([positions[index[n]] for n in joint_names], dtype=float)
-    if not np.isfinite(q).all():
-        bad = joint_names[int(np.flatnonzero(~np.isfinite(q))[0])]
+    q = [float(positions[index[n]]) for n in joint_names]
+    if not all(map(math.isfinite, q)):
+        bad = next(n for n, v in zip(joint_names, q) if not math.isfinite(v))
         raise MessageConversionError(f"{field}.position", f"{bad} is NaN or infinity")
-    return q
+    return np.array(q)
 
 
 def joint_state_from_arrays(joint_names: Sequence[str], q: np.ndarray,
@@ -131,24 +131,25 @@ def matrix_from_pose(msg: Pose, norm_tolerance: float = UNIT_QUATERNION_TOLERANC
     A NaN/inf or a quaternion whose norm is off 1 by more than ``norm_tolerance`` is an
     error.
     """
-    p = np.array([msg.position.x, msg.position.y, msg.position.z])
-    quat = np.array([msg.orientation.x, msg.orientation.y, msg.orientation.z,
-                     msg.orientation.w])
-    if not (np.isfinite(p).all() and np.isfinite(quat).all()):
-        raise MessageConversionError(field, "contains NaN or infinity")
+    p, o = msg.position, msg.orientation
     try:
-        return pose_from_position_quaternion(p, check_unit_quaternion(quat, norm_tolerance))
+        return pose_from_floats(p.x, p.y, p.z, o.x, o.y, o.z, o.w, norm_tolerance)
     except InvalidQuaternionError as exc:
         raise MessageConversionError(f"{field}.orientation", str(exc)) from None
+    except InvalidPoseError:
+        raise MessageConversionError(field, "contains NaN or infinity") from None
 
 
 def pose_from_matrix(X: np.ndarray) -> Pose:
     """geometry_msgs/Pose of X (4, 4) (quaternion xyzw with w >= 0)."""
-    p, quat = position_quaternion_from_pose(X)
-    msg = Pose()
-    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in p)
-    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
-     msg.orientation.w) = (float(v) for v in quat)
+    return fill_pose(Pose(), X)
+
+
+def fill_pose(msg: Pose, X: np.ndarray) -> Pose:
+    """Write X (4, 4) into an existing geometry_msgs/Pose (no new messages); returns it."""
+    position, orientation = msg.position, msg.orientation
+    (position.x, position.y, position.z, orientation.x, orientation.y, orientation.z,
+     orientation.w) = position_quaternion_floats(X)
     return msg
 
 
@@ -163,13 +164,11 @@ def point_to_array(msg: Point, field: str = "point") -> np.ndarray:
 def transform_from_matrix(X: np.ndarray, parent: str, child: str,
                           stamp: Time | None = None) -> TransformStamped:
     """TransformStamped ``X_parent_child`` (frame_id parent, child_frame_id child)."""
-    p, quat = position_quaternion_from_pose(X)
     msg = TransformStamped()
     if stamp is not None:
         msg.header.stamp = stamp
     msg.header.frame_id = parent
     msg.child_frame_id = child
     t, r = msg.transform.translation, msg.transform.rotation
-    t.x, t.y, t.z = (float(v) for v in p)
-    r.x, r.y, r.z, r.w = (float(v) for v in quat)
+    t.x, t.y, t.z, r.x, r.y, r.z, r.w = position_quaternion_floats(X)
     return msg

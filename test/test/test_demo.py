@@ -1,0 +1,64 @@
+"""System test: ``./kr6 demo`` end to end, as CI and a new user run it.
+
+The demo brings the whole stack up on a leased domain, runs the thesis's milling
+program, calls FK/IK/inverse dynamics and sends goal poses as an outside node, shuts
+down and writes the bag, plots and summary under ``runs/<timestamp>/``. The test runs
+it as a process and checks its exit code, its summary, the files, that it cleaned up
+after itself and that it took less than the issue's 3 minutes.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from kr6_bringup_scripts.processes import pid_alive
+
+#: The issue's end-to-end target after setup (s).
+DEMO_TARGET_S = 180.0
+RUN_TIMEOUT_S = 300.0
+PLOTS = ("demo_positions.png", "demo_velocities.png", "demo_efforts.png", "demo_tcp_path.png",
+         "demo_tracking_error.png")
+RECORDED = ("/joint_states", "/kr6/joint_setpoint", "/tf", "/tf_static",
+            "/robot_description", "/kr6/planned_trajectory")
+
+pytestmark = pytest.mark.timeout(RUN_TIMEOUT_S + 60)
+
+
+def test_demo_runs_the_milling_program_and_leaves_a_bag_plots_and_summary(tmp_path):
+    runs = tmp_path / "runs"
+    started = time.monotonic()
+    demo = subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.demo", "--runs-dir",
+                           str(runs)], capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    took = time.monotonic() - started
+    output = demo.stdout + demo.stderr
+    assert demo.returncode == 0, output
+    assert took <= DEMO_TARGET_S, f"demo took {took:.0f} s"
+    assert "demo OK" in demo.stdout
+
+    (run_dir,) = [p for p in runs.iterdir() if p.is_dir()]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["failures"] == []
+    report = "\n".join(summary["report"])
+    assert "milling program" in report and "segments" in report
+    assert "FK thesis q -> flange at [0.6299, 0.3428, 1.2068] m" in report
+
+    bag = run_dir / "demo.mcap"
+    with open(bag, "rb") as handle:
+        reader = make_reader(handle, validate_crcs=True)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        count = sum(1 for _ in reader.iter_messages())
+    assert set(RECORDED) <= topics, topics
+    assert count > 1000
+    for name in PLOTS:
+        plot = run_dir / name
+        assert plot.exists() and plot.stat().st_size > 10_000, f"{plot} missing or empty"
+
+    state = json.loads((run_dir / "stack" / "state.json").read_text())
+    left = [n["name"] for n in state["nodes"] if pid_alive(n["pid"])]
+    assert not left, f"still running after the demo: {left}"

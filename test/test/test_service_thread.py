@@ -1,0 +1,69 @@
+"""ServiceThread over DDS: its services answer from their own thread, a raising
+callback gets a default answer without stopping the thread, the node's parameter
+services keep being served by the executor, and stop() ends the thread (bounded)."""
+
+from __future__ import annotations
+
+import threading
+
+import rclpy
+from rcl_interfaces.srv import GetParameters
+from std_srvs.srv import SetBool, Trigger
+
+from kr6_description.ros.client import call_service
+from kr6_description.ros.service_thread import ServiceThread
+
+THREAD_NAME = "test_services"
+CALL_TIMEOUT_S = 5.0
+
+
+def test_services_answer_from_their_thread_and_survive_a_raising_callback(ros):
+    server = rclpy.create_node("service_thread_server", context=ros.context)
+    server.declare_parameter("answer", 42)
+    served_by: list[str] = []
+
+    def on_trigger(_req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        served_by.append(threading.current_thread().name)
+        res.success, res.message = True, "ok"
+        return res
+
+    def on_set_bool(req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        if req.data:
+            raise RuntimeError("refused on purpose")
+        res.success = True
+        return res
+
+    services = ServiceThread(server, THREAD_NAME)
+    services.create_service(Trigger, "/kr6_test/trigger", on_trigger)
+    services.create_service(SetBool, "/kr6_test/set_bool", on_set_bool)
+    services.start()
+    assert services.alive
+    ros.executor.add_node(server)       # parameter services: the executor's job
+    try:
+        trigger = ros.node.create_client(Trigger, "/kr6_test/trigger")
+        set_bool = ros.node.create_client(SetBool, "/kr6_test/set_bool")
+        for _ in range(3):
+            res = call_service(ros.executor, trigger, Trigger.Request(), CALL_TIMEOUT_S)
+            assert res.success and res.message == "ok"
+        assert served_by == [THREAD_NAME] * 3
+
+        raised = call_service(ros.executor, set_bool, SetBool.Request(data=True),
+                              CALL_TIMEOUT_S)
+        assert not raised.success and raised.message == ""     # the default response
+        fine = call_service(ros.executor, set_bool, SetBool.Request(data=False),
+                            CALL_TIMEOUT_S)
+        assert fine.success
+
+        params = ros.node.create_client(GetParameters,
+                                        "/service_thread_server/get_parameters")
+        got = call_service(ros.executor, params, GetParameters.Request(names=["answer"]),
+                           CALL_TIMEOUT_S)
+        assert got.values[0].integer_value == 42
+
+        services.stop()
+        assert not services.alive
+        services.stop()                 # idempotent
+    finally:
+        services.stop()
+        ros.executor.remove_node(server)
+        server.destroy_node()
