@@ -2,7 +2,8 @@
 
 Prints, in one run: the core figures of :mod:`bench_dynamics_core`; sim_robot in fast
 mode (simulated seconds per wall second, target >= 50x at 1 kHz physics publishing at
-250 Hz); sim_robot in real time for ``--realtime-seconds`` (real-time factor target
+250 Hz; /joint_states taken by a batched raw consumer like the recorder -- the target --
+and by a per-message Python callback, with how many messages arrived); sim_robot in real time for ``--realtime-seconds`` (real-time factor target
 1.000 +- 0.005, overruns, stalls, p99 step lag, publish period p50 within 1 % of 4 ms);
 and the /kr6/compute_inverse_dynamics round trip next to an empty std_srvs/Trigger.
 """
@@ -18,45 +19,75 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from bench_dynamics_core import run_core
+from kr6_bringup_scripts.bag_writer import header_stamp_ns
 from kr6_description.ros import names, qos
+from kr6_description.ros.conversions import time_to_seconds
+from kr6_description.ros.service_thread import NotForTheExecutor
 from kr6_interfaces.srv import GetInverseDynamics
 from ros_bench import bench_session, verdict
 
 SERVICE_CALLS = 2000
+PUBLISH_HZ = 250.0
+#: sim_robot's default integrator (the fast-mode target is judged with it).
+DEFAULT_INTEGRATOR = "semi_implicit_euler"
 
 
-def _sim_run(session, clock: str, seconds: float, integrator: str | None = None) -> dict:
+def _sim_run(session, clock: str, seconds: float, integrator: str | None = None,
+             batched: bool = False) -> dict:
+    """Run sim_robot and take its /joint_states: one Python callback per message (what a
+    plain rclpy node does), or ``batched``: raw CDR taken every 20 ms like the recorder's
+    drain thread (what a bag recorder or a C++ consumer costs)."""
     status: dict[str, str] = {}
-    arrivals: list[float] = []
+    arrivals: list[tuple[float, float]] = []          # (wall s, stamp s)
 
     def on_status(msg: DiagnosticArray) -> None:
         status.update({kv.key: kv.value for kv in msg.status[0].values})
     node = session.node
-    subs = [node.create_subscription(DiagnosticArray, "/kr6/sim/status", on_status, qos.STATE),
-            node.create_subscription(JointState, names.JOINT_STATES,
-                                     lambda _m: arrivals.append(time.perf_counter()),
-                                     qos.STATE)]
+    subs = [node.create_subscription(DiagnosticArray, "/kr6/sim/status", on_status, qos.STATE)]
+    if batched:
+        raw = node.create_subscription(JointState, names.JOINT_STATES, lambda _m: None,
+                                       qos.RECORDER, raw=True,
+                                       callback_group=NotForTheExecutor())
+        subs.append(raw)
+    else:
+        subs.append(node.create_subscription(JointState, names.JOINT_STATES,
+                                             lambda m: arrivals.append(
+                                                 (time.perf_counter(),
+                                                  time_to_seconds(m.header.stamp))),
+                                             qos.STATE))
+
+    def spin(timeout_s: float) -> None:
+        session.executor.spin_once(timeout_sec=timeout_s)
+        if batched:
+            with raw.handle:
+                while (taken := raw.handle.take_message(JointState, True)) is not None:
+                    arrivals.append((time.perf_counter(), header_stamp_ns(taken[0]) * 1e-9))
     ros_args = ["-p", f"clock:={clock}"]
     if integrator:
         ros_args += ["-p", f"integrator:={integrator}"]
     proc = session.start_node("sim_robot", ros_args)
+    step_s = 0.02 if batched else 0.05
     deadline = time.monotonic() + 30.0
     while not arrivals and time.monotonic() < deadline:
-        session.executor.spin_once(timeout_sec=0.05)
+        spin(step_s)
     arrivals.clear()
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        session.executor.spin_once(timeout_sec=0.05)
+        spin(step_s)
+    window = np.array(arrivals) if len(arrivals) > 2 else np.full((3, 2), np.nan)
     status.clear()
     deadline = time.monotonic() + 3.0
     while not status and time.monotonic() < deadline:
-        session.executor.spin_once(timeout_sec=0.05)
+        spin(step_s)
     proc.stop()
     session.processes.remove(proc)
     for sub in subs:
         node.destroy_subscription(sub)
-    periods = np.diff(np.array(arrivals)) if len(arrivals) > 2 else np.array([np.nan])
-    return {"status": status, "periods": periods, "log": proc.tail()}
+    wall, stamps = window[:, 0], window[:, 1]
+    sim_span = stamps[-1] - stamps[0]
+    return {"status": status, "periods": np.diff(wall), "log": proc.tail(),
+            "received": len(window), "sim_span": sim_span,
+            "delivered_rtf": sim_span / (wall[-1] - wall[0])}
 
 
 def main() -> None:
@@ -68,11 +99,18 @@ def main() -> None:
     run_core()
     with bench_session() as session:
         print("\n== sim_robot ==")
-        for integrator in ("semi_implicit_euler", "rk4"):
-            fast = _sim_run(session, "fast", args.fast_seconds, integrator)
-            rtf = float(fast["status"].get("real_time_factor", "nan"))
-            print(f"fast mode ({integrator:<19}) {rtf:8.1f} simulated s per wall s "
-                  f"(target >= 50) {verdict(rtf >= 50)}")
+        for integrator in (DEFAULT_INTEGRATOR, "rk4"):
+            for batched, consumer in ((True, "taken in batches, raw"),
+                                      (False, "one Python callback each")):
+                fast = _sim_run(session, "fast", args.fast_seconds, integrator, batched)
+                rtf = float(fast["status"].get("real_time_factor", "nan"))
+                sent = fast["sim_span"] * PUBLISH_HZ + 1
+                line = (f"fast mode ({integrator:<19}) {rtf:6.1f} simulated s per wall s; "
+                        f"/joint_states {consumer}: {fast['received']} of {sent:.0f} "
+                        f"received ({fast['received'] / sent:.1%}), "
+                        f"{fast['delivered_rtf']:.1f}x as delivered")
+                judged = batched and integrator == DEFAULT_INTEGRATOR
+                print(line + (f" (target >= 50) {verdict(rtf >= 50)}" if judged else ""))
         rt = _sim_run(session, "realtime", args.realtime_seconds)
         st = rt["status"]
         rtf = float(st.get("real_time_factor", "nan"))

@@ -26,6 +26,7 @@ from kr6_description.ros import names, qos
 from kr6_description.ros.client import spin_until
 from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
 from kr6_kinematics.kinematics import Kinematics
+from kr6_kinematics.motion import MotionPlanner
 from ros_bench import bench_session, verdict
 
 NOMINAL_PERIOD_S = 0.004
@@ -97,8 +98,10 @@ def main() -> None:
         from kr6_interfaces.msg import MotionSegment
         q0 = np.array(states[-1].position)
         swing = np.array([0.6, -0.3, 0.3, 0.5, 0.4, 0.8])
+        segment_s = MotionPlanner(kin).ptp_duration(q0, q0 + swing, velocity_scaling=0.5,
+                                                    acceleration_scaling=0.5)
         segments = []
-        while len(segments) * 1.0 < args.stream_seconds:
+        while len(segments) * segment_s < args.stream_seconds:
             target = q0 + (swing if len(segments) % 2 == 0 else 0.0 * swing)
             segments.append(MotionSegment(type=MotionSegment.PTP,
                                           joint_target=target.tolist(),

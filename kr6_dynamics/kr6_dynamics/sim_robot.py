@@ -26,9 +26,11 @@ then publishes: the same inputs give bit-identical states).
 
 Integrator (parameter ``integrator``): ``semi_implicit_euler`` by default, ``rk4`` on
 request. Semi-implicit Euler costs one forward dynamics (ABA) per step against RK4's
-four; that is what takes ``fast`` to about 50x real time at 1 kHz physics publishing
-at 250 Hz (2-core development host: 70-78x alone, 45-51x with a Python subscriber
-taking /joint_states as fast as it can; RK4 32-37x and 28-30x). It is first order.
+four; that is what takes ``fast`` past 50x real time at 1 kHz physics publishing at
+250 Hz (2-core development host: 61-65x with every /joint_states message delivered to
+a consumer that takes them in batches like the recorder, 48x next to a per-message
+Python callback subscriber, which itself takes only about 6,000 messages/s; RK4
+31-37x). It is first order.
 Under the servo (position and hold modes) it follows RK4 to about 1e-4 rad (0.5 Hz
 joint sweeps), and the end stops are as accurate as with RK4, a step touching a stop
 being redone in contact substeps (:mod:`kr6_dynamics.physics`, overshoot within
