@@ -1,6 +1,6 @@
 """System test: ``./kr6 demo`` end to end, as CI and a new user run it.
 
-The demo brings the whole stack up on a leased domain, runs the thesis's milling
+``./kr6 demo`` (the entry point a user types) brings the whole stack up on a leased domain, runs the thesis's milling
 program, calls FK/IK/inverse dynamics and sends goal poses as an outside node, shuts
 down and writes the bag, plots and summary under ``runs/<timestamp>/``. The test runs
 it as a process and checks its exit code, its summary, the files, that it cleaned up
@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
+from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
 from kr6_bringup_scripts.processes import pid_alive
 
+ROOT = Path(__file__).resolve().parents[2]
+KR6 = ROOT / "kr6"
 #: The issue's end-to-end target after setup (s).
 DEMO_TARGET_S = 180.0
 RUN_TIMEOUT_S = 300.0
@@ -33,8 +35,8 @@ pytestmark = pytest.mark.timeout(RUN_TIMEOUT_S + 60)
 def test_demo_runs_the_milling_program_and_leaves_a_bag_plots_and_summary(tmp_path):
     runs = tmp_path / "runs"
     started = time.monotonic()
-    demo = subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.demo", "--runs-dir",
-                           str(runs)], capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    demo = subprocess.run([str(KR6), "demo", "--runs-dir", str(runs)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     took = time.monotonic() - started
     output = demo.stdout + demo.stderr
     assert demo.returncode == 0, output
