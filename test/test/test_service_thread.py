@@ -5,13 +5,14 @@ services keep being served by the executor, and stop() ends the thread (bounded)
 from __future__ import annotations
 
 import threading
+import time
 
 import rclpy
 from rcl_interfaces.srv import GetParameters
 from std_srvs.srv import SetBool, Trigger
 
 from kr6_description.ros.client import call_service
-from kr6_description.ros.service_thread import ServiceThread
+from kr6_description.ros.service_thread import WAIT_SLICE_S, ServiceThread
 
 THREAD_NAME = "test_services"
 CALL_TIMEOUT_S = 5.0
@@ -56,9 +57,16 @@ def test_services_answer_from_their_thread_and_survive_a_raising_callback(ros):
 
         params = ros.node.create_client(GetParameters,
                                         "/service_thread_server/get_parameters")
-        got = call_service(ros.executor, params, GetParameters.Request(names=["answer"]),
-                           CALL_TIMEOUT_S)
-        assert got.values[0].integer_value == 42
+        took = []
+        for _ in range(3):
+            started = time.monotonic()
+            got = call_service(ros.executor, params, GetParameters.Request(names=["answer"]),
+                               CALL_TIMEOUT_S)
+            took.append(time.monotonic() - started)
+            assert got.values[0].integer_value == 42
+        # The thread waits in WAIT_SLICE_S slices with the GIL released: the executor
+        # answers at once, not when a slice ends.
+        assert min(took) < WAIT_SLICE_S / 2, took
 
         services.stop()
         assert not services.alive
