@@ -26,8 +26,7 @@ from kr6_description.ros import names, qos
 from kr6_description.ros.client import spin_until
 from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
 from kr6_kinematics.kinematics import Kinematics
-from kr6_kinematics.motion import MotionPlanner
-from ros_bench import bench_session, verdict
+from ros_bench import bench_session, swing_program, verdict
 
 NOMINAL_PERIOD_S = 0.004
 GOALS = 40
@@ -95,17 +94,7 @@ def main() -> None:
         # pauses) of about --stream-seconds.
         from rclpy.action import ActionClient
         from kr6_interfaces.action import ExecuteMotion
-        from kr6_interfaces.msg import MotionSegment
-        q0 = np.array(states[-1].position)
-        swing = np.array([0.6, -0.3, 0.3, 0.5, 0.4, 0.8])
-        segment_s = MotionPlanner(kin).ptp_duration(q0, q0 + swing, velocity_scaling=0.5,
-                                                    acceleration_scaling=0.5)
-        segments = []
-        while len(segments) * segment_s < args.stream_seconds:
-            target = q0 + (swing if len(segments) % 2 == 0 else 0.0 * swing)
-            segments.append(MotionSegment(type=MotionSegment.PTP,
-                                          joint_target=target.tolist(),
-                                          velocity_scaling=0.5, acceleration_scaling=0.5))
+        segments = swing_program(np.array(states[-1].position), args.stream_seconds)
         client = ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION)
         spin_until(executor, client.server_is_ready, 20.0)
         spin_until(executor, lambda: not arrivals or time.time() - arrivals[-1][0] > 0.3, 5.0)

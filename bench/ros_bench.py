@@ -110,5 +110,26 @@ def bench_session() -> Iterator[BenchSession]:
         lease.release()
 
 
+#: Joint offsets (rad) of the benchmarks' back-and-forth PTP program.
+SWING = (0.6, -0.3, 0.3, 0.5, 0.4, 0.8)
+
+
+def swing_program(q0: np.ndarray, seconds: float) -> list:
+    """PTPs from q0 to q0 + SWING and back with fine stops, about ``seconds`` long (the
+    setpoint stream never pauses: each segment starts where the last one stopped)."""
+    from kr6_interfaces.msg import MotionSegment
+    from kr6_kinematics.kinematics import Kinematics
+    from kr6_kinematics.motion import MotionPlanner
+    swing = np.array(SWING)
+    segment_s = MotionPlanner(Kinematics()).ptp_duration(q0, q0 + swing, velocity_scaling=0.5,
+                                                         acceleration_scaling=0.5)
+    segments = []
+    while len(segments) * segment_s < seconds:
+        target = q0 + swing if len(segments) % 2 == 0 else q0
+        segments.append(MotionSegment(type=MotionSegment.PTP, joint_target=target.tolist(),
+                                      velocity_scaling=0.5, acceleration_scaling=0.5))
+    return segments
+
+
 def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"

@@ -4,7 +4,7 @@ Usage (also ``./kr6 record FILE ...``)::
 
     python -m kr6_bringup_scripts.recorder FILE [--topics T ...] [--regex R]
         [--split-size MB] [--split-duration S] [--no-tf] [--compression zstd|lz4|none]
-        [--include-hidden] [--ros-args ...]
+        [--include-hidden] [--best-effort] [--ros-args ...]
 
 Records every topic (or the listed / matching ones), including topics that appear later
 (the graph is polled every 0.5 s). Each topic is subscribed with ``raw=True`` (CDR bytes,
@@ -334,9 +334,15 @@ def offered_qos(profile: QoSProfile) -> OfferedQos:
                           profile.avoid_ros_namespace_conventions))
 
 
-def subscription_qos(publisher_profiles: Sequence[QoSProfile]) -> QoSProfile:
+def subscription_qos(publisher_profiles: Sequence[QoSProfile],
+                     best_effort: bool = False) -> QoSProfile:
     """``qos.RECORDER`` adapted to the publishers (as rosbag2's adapt_request_to_offers):
-    reliable only if all of them are, transient local only if all of them are."""
+    reliable only if all of them are, transient local only if all of them are.
+
+    ``best_effort``: volatile topics are taken best effort even from reliable publishers
+    (latched ones stay reliable): no acknowledgements, so the publishers pay nothing for
+    the recorder; a lost sample still shows as a drop (sequence gap) in the summary.
+    """
     qos = copy.copy(RECORDER)
     if publisher_profiles and not all(p.reliability == ReliabilityPolicy.RELIABLE
                                       for p in publisher_profiles):
@@ -344,6 +350,8 @@ def subscription_qos(publisher_profiles: Sequence[QoSProfile]) -> QoSProfile:
     if publisher_profiles and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL
                                   for p in publisher_profiles):
         qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    elif best_effort:
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
     return qos
 
 
@@ -376,7 +384,7 @@ class Recorder(Node):
     """The ``kr6_record`` node: subscriptions polled into a :class:`BagWriter`."""
 
     def __init__(self, writer: BagWriter, selection: TopicSelection = TopicSelection(),
-                 synthesize_tf: bool = True) -> None:
+                 synthesize_tf: bool = True, best_effort: bool = False) -> None:
         super().__init__("kr6_record")
         self.writer = writer
         self.selection = selection
@@ -385,6 +393,7 @@ class Recorder(Node):
         self._recorded: list[_Recorded] = []
         self._ignored: set[str] = set()
         self._tf = JointStateTf() if synthesize_tf else None
+        self._best_effort = best_effort
         self._tf_external = True
         self._tf_static_external = True
         self._tf_static_written = False
@@ -454,7 +463,7 @@ class Recorder(Node):
             has_header = self._definitions.first_field_is_header(type_name)
         except MessageDefinitionError:
             has_header = False
-        qos = subscription_qos(profiles)
+        qos = subscription_qos(profiles, self._best_effort)
         subscription = self.create_subscription(msg_type, name, _never_called, qos, raw=True,
                                                 callback_group=self._polled)
         self._recorded.append(_Recorded(name, type_name, topic_id, subscription, has_header,
@@ -629,6 +638,9 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--no-tf", action="store_true",
                         help="do not compute /tf, /tf_static from /joint_states")
     parser.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd")
+    parser.add_argument("--best-effort", action="store_true",
+                        help="take volatile topics best effort even from reliable publishers "
+                             "(publishers then pay no acknowledgements; drops are reported)")
     return parser.parse_args(list(argv))
 
 
@@ -647,7 +659,8 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=None if args is None else ["kr6_record", *args])
     node = None
     try:
-        node = Recorder(writer, selection, synthesize_tf=not opts.no_tf)
+        node = Recorder(writer, selection, synthesize_tf=not opts.no_tf,
+                        best_effort=opts.best_effort)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -46,6 +46,10 @@ def test_subscription_qos_adapts_to_publishers():
     assert mixed.durability == DurabilityPolicy.VOLATILE
     best_effort = STATE.__class__(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     assert subscription_qos([STATE, best_effort]).reliability == ReliabilityPolicy.BEST_EFFORT
+    # --best-effort: volatile topics best effort, latched ones still reliable
+    assert subscription_qos([STATE]).reliability == ReliabilityPolicy.RELIABLE
+    assert subscription_qos([STATE], True).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert subscription_qos([LATCHED], True).reliability == ReliabilityPolicy.RELIABLE
     assert RECORDER.durability == DurabilityPolicy.VOLATILE    # the shared profile untouched
 
 

@@ -217,3 +217,18 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(tmp_path):
         f"lost {(deadline_k - index[-1]) * sent['period_ns'] * 1e-9:.2f} s more than allowed"
     assert result.topics["/robot_description"] == 1 and result.topics["/tf_static"] == 1
     assert os.path.exists(bag_tools.default_recovered_path(bag))
+
+
+def test_best_effort_recording_is_complete_and_keeps_the_latched_topic(tmp_path):
+    run = _record(tmp_path, ["--best-effort"])
+    assert run["rc"] == 0, run["log"]
+    summary = json.loads(summary_path(run["bag"]).read_text())
+    messages = _read_all(run["bag"])
+    for topic in ("/joint_states", "/kr6/joint_setpoint"):
+        assert summary["topics"][topic]["drops"] == 0
+        sent = run["report"][topic]
+        index = [(_stamp_ns(m) - sent["t0_ns"]) // sent["period_ns"] for _t, m in messages[topic]]
+        assert index == list(range(index[0], index[0] + len(index))), f"{topic}: missing"
+        assert len(index) >= 0.8 * RECORD_S * 1e9 / sent["period_ns"]
+    (description,) = messages["/robot_description"]      # latched: still reliable
+    assert description[1].data == "<robot name='kr6_2'/>"
