@@ -22,7 +22,8 @@ factor, overruns, stalls); optionally ``/clock``. Services: ``/kr6/sim/reset``
 Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs the
 missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast
 as possible) and ``lockstep`` (each command advances ``lockstep_steps`` physics steps,
-then publishes: the same inputs give bit-identical states).
+then publishes: the same inputs give bit-identical states; its command queues hold 1,000,
+so a burst -- a replay catching up after a host stall -- is stepped whole).
 
 Integrator (parameter ``integrator``): ``semi_implicit_euler`` by default, ``rk4`` on
 request. Semi-implicit Euler costs one forward dynamics (ABA) per step against RK4's
@@ -141,10 +142,11 @@ class SimRobot(Node):
         self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, qos.STATE)
         self._clock_pub = (self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
                            if self._publish_clock else None)
+        command_qos = qos.LOCKSTEP_COMMAND if self._clock_mode == "lockstep" else qos.COMMAND
         self.create_subscription(Float64MultiArray, names.EFFORT_COMMAND, self._on_effort,
-                                 qos.COMMAND)
+                                 command_qos)
         self.create_subscription(JointState, names.JOINT_SETPOINT, self._on_setpoint,
-                                 qos.COMMAND)
+                                 command_qos)
         self.create_service(Trigger, names.SIM_RESET, self._on_reset)
         self.create_service(SetJointState, names.SIM_SET_STATE, self._on_set_state)
         self.create_timer(1.0, self._publish_status)

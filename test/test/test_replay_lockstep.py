@@ -64,7 +64,8 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
 
     fresh = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
     replayed: list[JointState] = []
-    ros.node.create_subscription(JointState, names.JOINT_STATES, replayed.append, qos.STATE)
+    # Deep queue: a replay that falls behind (host stall) catches up in a burst.
+    ros.node.create_subscription(JointState, names.JOINT_STATES, replayed.append, qos.RECORDER)
     _wait_sim(ros, fresh, None)
     replayed.clear()
     player = ros.start("kr6_replay", args=[str(bag), "--topics", names.EFFORT_COMMAND,
@@ -74,3 +75,25 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
     ros.spin_for(0.5)
     again = [(tuple(m.position), tuple(m.velocity), tuple(m.effort)) for m in replayed]
     assert again == original
+
+
+def test_lockstep_takes_a_burst_of_commands_whole(ros):
+    """A replay that catches up after a host stall sends its commands back to back: a
+    lock-step sim must step once per command, none overwritten in its queue."""
+    burst = 300
+    sim = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
+    states: list[JointState] = []
+    ros.node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.RECORDER)
+    pub = ros.node.create_publisher(Float64MultiArray, names.EFFORT_COMMAND,
+                                    qos.LOCKSTEP_COMMAND)
+    _wait_sim(ros, sim, pub)
+    states.clear()
+    g = Dynamics().gravity_torques(Q_START).tolist()
+    for _ in range(burst):
+        pub.publish(Float64MultiArray(data=g))
+    assert ros.spin_until(lambda: len(states) >= burst or not sim.alive(), REPLAY_TIMEOUT_S), \
+        f"{len(states)} of {burst} steps\n{sim.tail()}"
+    ros.spin_for(0.5)
+    assert len(states) == burst
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in states]
+    assert stamps == sorted(stamps) and len(set(stamps)) == burst

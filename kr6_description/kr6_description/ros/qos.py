@@ -17,6 +17,12 @@ COMMAND = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
+#: Command subscriptions of a lock-step sim_robot: every command is a step, so a burst
+#: (a replay catching up after a host stall) must queue whole, not overwrite.
+LOCKSTEP_COMMAND = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+
 #: Subscriptions of the recorder: deep queues so host stalls of 20-90 ms drop nothing
 #: at 1 kHz (the default depth 10 loses 3-10 %).
 RECORDER_DEPTH = 1000
