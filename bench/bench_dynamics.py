@@ -3,9 +3,10 @@
 Prints, in one run: the core figures of :mod:`bench_dynamics_core`; sim_robot in fast
 mode (simulated seconds per wall second, target >= 50x at 1 kHz physics publishing at
 250 Hz; /joint_states taken by a batched raw consumer like the recorder -- the target --
-and by a per-message Python callback, with how many messages arrived); sim_robot in real time for ``--realtime-seconds`` (real-time factor target
-1.000 +- 0.005, overruns, stalls, p99 step lag, publish period p50 within 1 % of 4 ms);
-and the /kr6/compute_inverse_dynamics round trip next to an empty std_srvs/Trigger.
+and by a per-message Python callback, with how many messages arrived); sim_robot in real
+time for ``--realtime-seconds`` (real-time factor target 1.000 +- 0.005, overruns,
+stalls, p99 step lag, publish period p50 within 1 % of 4 ms); and the
+/kr6/compute_inverse_dynamics round trip next to an empty std_srvs/Trigger.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def main() -> None:
               f"{verdict(abs(p50 - 0.004) <= 0.00004)}")
 
         print("\n== service round trip ==")
-        session.start_trigger_server()
+        session.start_script("trigger_server")
         session.start_node("dynamics_server")
         trigger = session.latency(Trigger, "/kr6_bench/trigger", Trigger.Request(),
                                   SERVICE_CALLS)

@@ -34,9 +34,9 @@ def main() -> None:
     print("\n== service round trip (sequential calls, client and server in separate "
           "processes) ==")
     with bench_session() as session:
-        session.start_trigger_server()
+        session.start_script("trigger_server")
         session.start_node("kinematics_server")
-        session.start_canned_servers()
+        session.start_script("canned_servers")
         fk_req = GetPositionFK.Request(robot_state=JointState(position=Q))
         fk_client = session.node.create_client(GetPositionFK, names.COMPUTE_FK)
         fk_client.wait_for_service(timeout_sec=20.0)

@@ -85,23 +85,6 @@ def publisher(env: dict, log_dir: Path, report: Path, duration_s: float) -> Node
         str(duration_s), "--setpoint-hz", str(SETPOINT_HZ)], env, log_dir)
 
 
-def wait_for_log(proc: NodeProcess, texts: tuple[str, ...], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        log = proc.log_path.read_text(errors="replace") if proc.log_path.exists() else ""
-        if all(t in log for t in texts):
-            return
-        if not proc.alive():
-            break
-        time.sleep(0.05)
-    raise RuntimeError(f"{proc.name}: {texts} not logged in {timeout_s} s:\n{proc.tail(30)}")
-
-
-def wait_exit(proc: NodeProcess, timeout_s: float) -> int:
-    assert proc.popen is not None
-    return proc.popen.wait(timeout=timeout_s)
-
-
 def read_back(bag: Path, workdir: Path) -> tuple[int, int]:
     """Messages read by the mcap reader (CRCs validated) and decoded by rosbags."""
     with open(bag, "rb") as handle:
@@ -134,7 +117,7 @@ def stop_recorder(recorder: NodeProcess) -> int:
     """SIGINT (the bag is closed with its summary); the exit code."""
     assert recorder.popen is not None
     recorder.popen.send_signal(signal.SIGINT)
-    return wait_exit(recorder, EXIT_TIMEOUT_S)
+    return recorder.wait_exit(EXIT_TIMEOUT_S)
 
 
 @dataclass
@@ -151,17 +134,18 @@ class Recording:
 
 def record_load(mode: str, extra: list[str], env: dict, workdir: Path, duration: float,
                 publish_s: float) -> Recording:
-    bag = workdir / f"load{len(list(workdir.glob('load*.mcap')))}.mcap"
+    bag = workdir / f"load-{mode.lstrip('-')}.mcap"
     recorder = start_recorder(bag, extra, env, workdir / "logs")
     load = None
     try:
-        wait_for_log(recorder, ("recording to",), READY_TIMEOUT_S)
+        recorder.wait_for_log("recording to", timeout_s=READY_TIMEOUT_S)
         sent_file = bag.with_suffix(".sent.json")
         load = publisher(env, workdir / "logs", sent_file, publish_s)
-        wait_for_log(recorder, tuple(f"recording {t}" for t in STREAMS), READY_TIMEOUT_S)
+        recorder.wait_for_log(*(f"recording {t}" for t in STREAMS),
+                              timeout_s=READY_TIMEOUT_S)
         time.sleep(SETTLE_S)
         cpu = measure_cpu({"publisher": load, "recorder": recorder}, duration)
-        wait_exit(load, EXIT_TIMEOUT_S)
+        load.wait_exit(EXIT_TIMEOUT_S)
         time.sleep(0.5)
         rc = stop_recorder(recorder)
     finally:
@@ -188,8 +172,8 @@ def stack_phase(session: Any, procs: dict[str, NodeProcess], q0: Any, seconds: f
     if bag is not None:
         recorder = start_recorder(bag, extra, session.env, session.log_dir)
         session.processes.append(recorder)
-        wait_for_log(recorder, ("recording /joint_states", "recording /kr6/joint_setpoint"),
-                     READY_TIMEOUT_S)
+        recorder.wait_for_log("recording /joint_states", "recording /kr6/joint_setpoint",
+                              timeout_s=READY_TIMEOUT_S)
         measured["kr6_record"] = recorder
     client = ActionClient(session.node, ExecuteMotion, names.EXECUTE_MOTION)
     spin_until(session.executor, client.server_is_ready, READY_TIMEOUT_S)
@@ -237,7 +221,7 @@ def run_stack(seconds: float, workdir: Path) -> bool:
               f"({', '.join(f'{n} {bare.share(n) * 100:.1f}' for n in procs)})")
         for mode, extra in MODES:
             loaded, summary = stack_phase(session, procs, q0, seconds,
-                                          workdir / f"stack{len(extra)}.mcap", extra)
+                                          workdir / f"stack-{mode.lstrip('-')}.mcap", extra)
             assert summary is not None
             stack_loaded = sum(loaded.share(n) for n in procs)
             rec = loaded.share("kr6_record")
@@ -277,7 +261,7 @@ def main() -> int:
         try:
             time.sleep(SETTLE_S)
             baseline = measure_cpu({"publisher": base}, args.duration)
-            wait_exit(base, EXIT_TIMEOUT_S)
+            base.wait_exit(EXIT_TIMEOUT_S)
         finally:
             base.stop()
 
@@ -285,11 +269,11 @@ def main() -> int:
                                                      *STREAMS], lease.env, logs)
         floor_pub = None
         try:
-            wait_for_log(bare, ("subscribed",), READY_TIMEOUT_S)
+            bare.wait_for_log("subscribed", timeout_s=READY_TIMEOUT_S)
             floor_pub = publisher(lease.env, logs, workdir / "floor.json", publish_s)
             time.sleep(SETTLE_S)
             floor = measure_cpu({"publisher": floor_pub, "subscriber": bare}, args.duration)
-            wait_exit(floor_pub, EXIT_TIMEOUT_S)
+            floor_pub.wait_exit(EXIT_TIMEOUT_S)
         finally:
             for proc in (floor_pub, bare):
                 if proc is not None:

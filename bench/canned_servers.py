@@ -7,11 +7,11 @@ Services ``/kr6_bench/fk_canned`` and ``/kr6_bench/ik_canned``.
 
 import math
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from kr6_description.ros.node_main import run_node
 from kr6_description.ros.service_thread import ServiceThread
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
 from kr6_kinematics.kinematics import Kinematics
@@ -34,23 +34,21 @@ def canned_responses() -> tuple[GetPositionFK.Response, GetPositionIK.Response]:
     return fk, ik
 
 
-def main() -> None:
-    rclpy.init()
-    node = rclpy.create_node("kr6_bench_canned_servers")
-    fk, ik = canned_responses()
-    services = ServiceThread(node, "canned_services")
-    services.create_service(GetPositionFK, FK_SERVICE, lambda _req, _res: fk)
-    services.create_service(GetPositionIK, IK_SERVICE, lambda _req, _res: ik)
-    services.start()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        services.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
+class CannedServers(Node):
+    """Both canned services, answered from a ServiceThread as kinematics_server does."""
+
+    def __init__(self) -> None:
+        super().__init__("kr6_bench_canned_servers")
+        fk, ik = canned_responses()
+        self._service_thread = ServiceThread(self, "canned_services")
+        self._service_thread.create_service(GetPositionFK, FK_SERVICE, lambda _q, _r: fk)
+        self._service_thread.create_service(GetPositionIK, IK_SERVICE, lambda _q, _r: ik)
+        self._service_thread.start()
+
+    def destroy_node(self) -> None:
+        self._service_thread.stop()
+        super().destroy_node()
 
 
 if __name__ == "__main__":
-    main()
+    run_node(CannedServers)

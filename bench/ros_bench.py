@@ -19,8 +19,6 @@ from kr6_bringup_scripts.domain import lease_domain
 from kr6_bringup_scripts.processes import NodeProcess, node_command
 from kr6_description.ros.client import call_service
 
-TRIGGER_SCRIPT = Path(__file__).with_name("trigger_server.py")
-CANNED_SCRIPT = Path(__file__).with_name("canned_servers.py")
 WARMUP_CALLS = 50
 SERVER_TIMEOUT_S = 20.0
 
@@ -57,15 +55,10 @@ class BenchSession:
         self.processes.append(proc)
         return proc
 
-    def start_trigger_server(self) -> NodeProcess:
-        proc = NodeProcess.start("trigger_server", [sys.executable, str(TRIGGER_SCRIPT)],
-                                 self.env, self.log_dir)
-        self.processes.append(proc)
-        return proc
-
-    def start_canned_servers(self) -> NodeProcess:
-        proc = NodeProcess.start("canned_servers", [sys.executable, str(CANNED_SCRIPT)],
-                                 self.env, self.log_dir)
+    def start_script(self, name: str) -> NodeProcess:
+        """Run ``bench/<name>.py`` (a helper server of the benchmarks) as a process."""
+        script = Path(__file__).with_name(f"{name}.py")
+        proc = NodeProcess.start(name, [sys.executable, str(script)], self.env, self.log_dir)
         self.processes.append(proc)
         return proc
 

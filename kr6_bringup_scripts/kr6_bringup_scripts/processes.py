@@ -83,6 +83,33 @@ class NodeProcess:
             return ""
         return "\n".join(text.splitlines()[-lines:])
 
+    def wait_for_log(self, *texts: str, timeout_s: float) -> None:
+        """Wait (bounded) until every text is in the log; NodeStartError with the log's
+        tail if they are not there in time or the process ends first."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                log = self.log_path.read_text(errors="replace")
+            except OSError:
+                log = ""
+            if all(t in log for t in texts):
+                return
+            if not self.alive():
+                break
+            time.sleep(0.05)
+        raise NodeStartError(f"{self.name}: {texts} not in its log within {timeout_s} s "
+                             f"(alive={self.alive()}):\n{self.tail(40)}")
+
+    def wait_exit(self, timeout_s: float) -> int:
+        """Wait (bounded) for the process to end on its own; its return code (TimeoutError
+        with the log's tail if it is still running)."""
+        assert self.popen is not None
+        try:
+            return self.popen.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            raise TimeoutError(f"{self.name} still running after {timeout_s} s:\n"
+                               f"{self.tail(40)}") from None
+
     def stop(self, grace_s: float = SIGINT_GRACE_S) -> int | None:
         """SIGINT, then SIGTERM, then SIGKILL, each after a bounded grace period."""
         if self.popen is None:

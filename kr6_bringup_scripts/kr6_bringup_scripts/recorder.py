@@ -7,14 +7,14 @@ Usage (also ``./kr6 record FILE ...``)::
         [--include-hidden] [--best-effort] [--ros-args ...]
 
 Records every topic (or the listed / matching ones), including topics that appear later
-(the graph is polled every 0.5 s). Each topic is subscribed with ``raw=True`` (CDR bytes,
-no deserialisation), depth ``qos.RECORDER_DEPTH``, reliability and durability adapted to
-its publishers (transient local if all publishers are: ``/robot_description``,
-``/tf_static``). Subscriptions are not run by the executor: a drain thread takes every
-waiting message each 50 ms straight into the
+(the graph is polled every 0.5 s). Each topic is subscribed with ``raw=True`` (CDR
+bytes, no deserialisation), depth ``qos.RECORDER_DEPTH``, reliability and durability
+adapted to its publishers (transient local if all publishers are:
+``/robot_description``, ``/tf_static``). Subscriptions are not run by the executor: a
+drain thread takes every waiting message each 50 ms straight into the
 :class:`~kr6_bringup_scripts.bag_writer.BagWriter` (a quarter of the CPU of one executor
-callback per message); the executor only polls the graph and serves parameters. ``log_time`` is the DDS
-receive time, ``publish_time`` the DDS source time.
+callback per message); the executor only polls the graph and serves parameters.
+``log_time`` is the DDS receive time, ``publish_time`` the DDS source time.
 
 Unless ``--no-tf``, and as long as nobody else publishes ``/tf`` (``/tf_static``), the
 recorder writes ``tf2_msgs/msg/TFMessage`` on ``/tf`` computed from ``/joint_states``

@@ -10,6 +10,7 @@ never accumulated). On exit (SIGINT, SIGTERM or ``--duration``) the report file 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import signal
@@ -19,17 +20,15 @@ from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from kr6_description.ros import qos
+
 JOINT_NAMES = [f"joint_a{i}" for i in range(1, 7)]
-STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The stack's state-stream QoS with a history as deep as the recorder's queue.
+STREAM_QOS = copy.copy(qos.STATE)
+STREAM_QOS.depth = qos.RECORDER_DEPTH
 
 
 class _Stream:
@@ -75,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = Node("kr6_test_publisher")
-    latched = node.create_publisher(String, "/robot_description", LATCHED_QOS)
+    latched = node.create_publisher(String, "/robot_description", qos.LATCHED)
     latched.publish(String(data=args.description))
     t0_ns = time.time_ns() + 200_000_000
     streams = [_Stream(node, "/joint_states", args.joint_states_hz, t0_ns)]

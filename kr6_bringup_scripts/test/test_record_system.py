@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _helpers import publisher_command, wait_exit, wait_for_log
+from _helpers import publisher_command
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
@@ -91,15 +91,15 @@ def _record(workdir: Path, extra_args: list[str], kill: bool = False) -> dict:
             recorder = NodeProcess.start("kr6_record", node_command(
                 "kr6_record", args=[str(bag), *extra_args]), lease.env, workdir / "logs")
             started.append(recorder)
-            wait_for_log(recorder, "recording to", timeout_s=READY_TIMEOUT_S)
+            recorder.wait_for_log("recording to", timeout_s=READY_TIMEOUT_S)
             publisher = NodeProcess.start("publisher", publisher_command(
                 report, duration_s=60.0, setpoint_hz=250.0), lease.env, workdir / "logs")
             started.append(publisher)
-            wait_for_log(recorder, *RECORDED, timeout_s=READY_TIMEOUT_S)
+            recorder.wait_for_log(*RECORDED, timeout_s=READY_TIMEOUT_S)
             time.sleep(RECORD_S)
             stop_ns = time.time_ns()
             recorder.popen.send_signal(signal.SIGKILL if kill else signal.SIGINT)
-            rc = wait_exit(recorder, STOP_TIMEOUT_S)
+            rc = recorder.wait_exit(STOP_TIMEOUT_S)
             publisher.stop()
         finally:
             for proc in reversed(started):
@@ -175,13 +175,13 @@ def test_replay_round_trip_gives_the_same_messages(recording, tmp_path, domain, 
     copy = tmp_path / "copy.mcap"
     recorder = processes("kr6_record_2", node_command(
         "kr6_record", args=[str(copy), "--no-tf"]), domain.env)
-    wait_for_log(recorder, "recording to", timeout_s=READY_TIMEOUT_S)
+    recorder.wait_for_log("recording to", timeout_s=READY_TIMEOUT_S)
     info = bag_tools.bag_info(original)
     player = processes("kr6_replay", node_command(
         "kr6_replay", args=[str(original), "--wait-for-subscribers", "20"]), domain.env)
-    assert wait_exit(player, READY_TIMEOUT_S + info.duration_s + 20) == 0, player.tail()
+    assert player.wait_exit(READY_TIMEOUT_S + info.duration_s + 20) == 0, player.tail()
     recorder.popen.send_signal(signal.SIGINT)
-    assert wait_exit(recorder, STOP_TIMEOUT_S) == 0, recorder.tail()
+    assert recorder.wait_exit(STOP_TIMEOUT_S) == 0, recorder.tail()
 
     before, after = _read_rclpy(original), _read_rclpy(copy)
     compared = set(before) - IGNORED_IN_ROUND_TRIP

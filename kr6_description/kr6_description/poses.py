@@ -220,10 +220,11 @@ def pose_from_floats(px: float, py: float, pz: float, x: float, y: float, z: flo
 
 def position_quaternion_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(position (..., 3) in m, unit xyzw quaternion (..., 4) with w >= 0) of pose(s) X."""
-    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
-    if X.ndim == 2:
+    X = np.asarray(X, dtype=float)
+    if X.shape == (4, 4):           # one pose: validated by the float path itself
         values = position_quaternion_floats(X)
         return np.array(values[:3]), np.array(values[3:])
+    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
     return X[..., :3, 3].copy(), quaternion_from_rotation(X[..., :3, :3])
 
 
@@ -241,6 +242,18 @@ def position_quaternion_floats(X: np.ndarray) -> tuple[float, ...]:
     if not all(map(math.isfinite, (*r0, *r1, *r2))):
         raise InvalidPoseError("pose: contains NaN or infinity")
     return (r0[3], r1[3], r2[3], *_quaternion_scalar([r0[:3], r1[:3], r2[:3]]))
+
+
+def rotation_x(angle: float) -> np.ndarray:
+    """Elementary rotation (3, 3) about x by ``angle`` rad (thesis Rot(x, alpha))."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rotation_z(angle: float) -> np.ndarray:
+    """Elementary rotation (3, 3) about z by ``angle`` rad (thesis Rot(z, theta))."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:

@@ -10,25 +10,14 @@ so the URDF reproduces the DH chain exactly; ``flange`` is DH frame 6 and
 
 from __future__ import annotations
 
-import math
 from xml.sax.saxutils import escape
 
 import numpy as np
 
 from kr6_description.model import RobotModel, Tool
-from kr6_description.poses import rpy_from_rotation
+from kr6_description.poses import rotation_x, rotation_z, rpy_from_rotation
 
 _LINK_RADIUS = (0.10, 0.075, 0.065, 0.055, 0.045, 0.035)
-
-
-def _rx(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rz(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _num(x: float) -> str:
@@ -48,9 +37,9 @@ def joint_origins(model: RobotModel) -> list[tuple[np.ndarray, np.ndarray]]:
         if i == 0:
             p, R_prev = np.zeros(3), np.eye(3)
         else:
-            p, R_prev = np.array([model.a[i - 1], 0.0, 0.0]), _rx(model.alpha[i - 1])
+            p, R_prev = np.array([model.a[i - 1], 0.0, 0.0]), rotation_x(model.alpha[i - 1])
         p = p + R_prev @ np.array([0.0, 0.0, model.d[i]])
-        origins.append((p, R_prev @ _rz(model.theta_offset[i])))
+        origins.append((p, R_prev @ rotation_z(model.theta_offset[i])))
     return origins
 
 
@@ -92,7 +81,7 @@ def generate_urdf(model: RobotModel, tool: str | Tool | None = None) -> str:
     for i in range(6):
         name = model.link_names[i]
         parent = model.base_frame if i == 0 else model.link_names[i - 1]
-        R_dh = _rx(model.alpha[i])
+        R_dh = rotation_x(model.alpha[i])
         p_dh = np.array([model.a[i], 0.0, 0.0])
         p_com = p_dh + R_dh @ model.com[i]
         I = model.inertia[i]
@@ -115,7 +104,7 @@ def generate_urdf(model: RobotModel, tool: str | Tool | None = None) -> str:
             f'    <limit lower="{_num(model.q_min[i])}" upper="{_num(model.q_max[i])}" '
             f'effort="{_num(model.tau_max[i])}" velocity="{_num(model.v_max[i])}"/>\n'
             f'  </joint>')
-    flange_origin = _origin(np.array([model.a[5], 0.0, 0.0]), _rx(model.alpha[5]))
+    flange_origin = _origin(np.array([model.a[5], 0.0, 0.0]), rotation_x(model.alpha[5]))
     X_FT = tool_obj.X_FT
     links += [f'  <link name="{model.flange_frame}"/>', f'  <link name="{model.tool_frame}"/>']
     joints += [

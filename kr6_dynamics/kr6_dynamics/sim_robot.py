@@ -13,11 +13,12 @@ in torque mode when none came for ``watchdog_timeout`` (it holds where it is); i
 position mode as soon as playback reaches the newest setpoint (it holds there; a
 setpoint stamped more than ``watchdog_timeout`` after the newest one starts a new
 stream). The position watchdog works on stamps, not arrivals, so a host stall of this
-process, after which the physics catches up before the queued setpoints are read,
-never trips it nor makes the reference jump. Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
-``publish_rate``; ``/kr6/sim/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz: real-time
-factor, overruns, stalls); optionally ``/clock``. Services: ``/kr6/sim/reset``
-(std_srvs/Trigger) and ``/kr6/sim/set_state`` (kr6_interfaces/SetJointState).
+process, after which the physics catches up before the queued setpoints are read, never
+trips it nor makes the reference jump. Output: ``/joint_states`` (position, velocity,
+effort = applied drive torque) at ``publish_rate``; ``/kr6/sim/status``
+(diagnostic_msgs/DiagnosticArray, 1 Hz: real-time factor, overruns, stalls); optionally
+``/clock``. Services: ``/kr6/sim/reset`` (std_srvs/Trigger) and ``/kr6/sim/set_state``
+(kr6_interfaces/SetJointState).
 
 Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs the
 missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast

@@ -10,7 +10,7 @@ import pytest
 from kr6_description import Tool, default_model
 from kr6_kinematics import (BRANCHES, IKResult, IKSolution, InvalidJointStateError,
                             InvalidPoseError, Kinematics, NoIKSolutionError, UnknownLinkError)
-from kr6_description.poses import pose_error
+from kr6_description.poses import pose_error, rotation_x, rotation_z
 
 SEED = 17
 N_ROUND_TRIP = 10_000
@@ -21,18 +21,6 @@ JOINT_TOL = 1e-9
 NEAR_SINGULAR = 1e-7
 #: Distance (rad, m) from every singularity for "regular" configurations.
 REGULAR_MARGIN = 0.1
-
-
-
-
-def _rx(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rz(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _wrapped_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -309,7 +297,7 @@ def test_invalid_inputs(kin):
 def test_tool_with_rotation_round_trip(random_q):
     model = default_model()
     X_FT = np.eye(4)
-    X_FT[:3, :3] = _rx(0.4) @ _rz(-1.1)
+    X_FT[:3, :3] = rotation_x(0.4) @ rotation_z(-1.1)
     X_FT[:3, 3] = [0.05, -0.02, 0.2]
     kin = Kinematics(model, Tool("tilted", X_FT))
     flange = Kinematics(model)

@@ -1,10 +1,11 @@
 """System test: ``./kr6 demo`` end to end, as CI and a new user run it.
 
-``./kr6 demo`` (the entry point a user types) brings the whole stack up on a leased domain, runs the thesis's milling
-program, calls FK/IK/inverse dynamics and sends goal poses as an outside node, shuts
-down and writes the bag, plots and summary under ``runs/<timestamp>/``. The test runs
-it as a process and checks its exit code, its summary, the files, that it cleaned up
-after itself and that it took less than the issue's 3 minutes.
+``./kr6 demo`` (the entry point a user types) brings the whole stack up on a leased
+domain, runs the thesis's milling program, calls FK/IK/inverse dynamics and sends goal
+poses as an outside node, shuts down and writes the bag, plots and summary under
+``runs/<timestamp>/``. The test runs it as a process and checks its exit code, its
+summary, the files, that it cleaned up after itself and that it took less than the
+issue's 3 minutes.
 """
 
 from __future__ import annotations
