@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/GetPositionIK.srv"
   "srv/GetInverseDynamics.srv"
   "srv/SetJointState.srv"
+  "srv/StepSimulation.srv"
   "action/ExecuteMotion.action"
   DEPENDENCIES std_msgs geometry_msgs sensor_msgs
 )

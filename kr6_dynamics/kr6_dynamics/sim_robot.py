@@ -20,13 +20,23 @@ Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
 ``publish_rate``; ``/kr6/sim/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz:
 real-time factor, steps, stalls, clamped references); optionally ``/clock``.
 Services: ``/kr6/sim/reset`` (std_srvs/Trigger), ``/kr6/sim/set_state``
-(kr6_interfaces/SetJointState).
+(kr6_interfaces/SetJointState), ``/kr6/sim/step`` (kr6_interfaces/StepSimulation: N
+physics steps of a lock-step sim, Gazebo's WorldControl multi_step).
 
 Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs the
 missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast
 as possible) and ``lockstep`` (each command advances ``lockstep_steps`` physics steps,
 then publishes: the same inputs give bit-identical states; its command queues hold 1,000,
-so a burst -- a replay catching up after a host stall -- is stepped whole).
+so a burst -- a replay catching up after a host stall -- is stepped whole; the
+``/kr6/sim/step`` service advances it too). ``real_time_factor`` paces ``realtime`` at
+that many simulated seconds per wall second (settable while running).
+
+Simulated time: with ``publish_clock`` and ``use_sim_time`` true, ROS time is the
+simulated time from 0 (as in Gazebo): stamps, ``/clock`` (at ``clock_publish_rate``; lockstep:
+with every /joint_states) and the action's monitor period all run on it, so a
+stack whose nodes all take ``use_sim_time`` (``./kr6 up --sim-time fast|lockstep``)
+runs faster (or slower) than the wall clock with the same results. ``/kr6/sim/status``
+stays on the wall clock (1 Hz): it reports how the simulation keeps up with it.
 
 Integrator (parameter ``integrator``): ``semi_implicit_euler`` by default, ``rk4`` on
 request. Semi-implicit Euler costs one forward dynamics (ABA) per step against RK4's
@@ -64,7 +74,8 @@ from builtin_interfaces.msg import Time
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -73,7 +84,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from kr6_description.ros.node_main import node_sleep, run_node
+from kr6_description.ros.node_main import node_sleep, run_node, steady_clock
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, duration_to_seconds,
                                              fill_trajectory_point, q_from_joint_state,
@@ -86,7 +97,7 @@ from kr6_dynamics.joint_trajectory import (INVALID_GOAL, SUCCESSFUL, Goal, Segme
                                            validate_trajectory)
 from kr6_dynamics.physics import PhysicsStepper, SimulationDivergedError
 from kr6_dynamics.servo import ServoGains, Watchdog
-from kr6_interfaces.srv import SetJointState
+from kr6_interfaces.srv import SetJointState, StepSimulation
 
 CLOCK_MODES = ("realtime", "fast", "lockstep")
 #: A publish period that starts this late (s) is counted as an overrun; beyond STALL_S
@@ -100,6 +111,8 @@ STALL_S = 10e-3
 #: wake-up and leaves the physics thread more CPU: fast mode runs about 15 % faster on
 #: the 2-core benchmark host.
 FAST_PUBLISH_BURST = 16
+#: /kr6/sim/step runs at most this many physics steps per request (100 s at 1 kHz).
+MAX_STEPS_PER_REQUEST = 100_000
 RESULT_CODES = {name: getattr(FollowJointTrajectory.Result, name) for name in (
     "SUCCESSFUL", "INVALID_GOAL", "INVALID_JOINTS", "OLD_HEADER_TIMESTAMP",
     "PATH_TOLERANCE_VIOLATED", "GOAL_TOLERANCE_VIOLATED")}
@@ -119,6 +132,23 @@ class Timing:
     lags: list[float] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class Pacing:
+    """When (monotonic wall s) the realtime loop runs a physics step: step ``step0`` at
+    ``wall0``, then ``step_wall`` = dt / real_time_factor per step."""
+
+    wall0: float
+    step0: int
+    step_wall: float
+
+    def due(self, step: int) -> float:
+        return self.wall0 + (step - self.step0) * self.step_wall
+
+    def with_factor(self, step: int, dt: float, factor: float) -> Pacing:
+        """The same schedule up to ``step``, then ``factor`` x real time."""
+        return Pacing(self.due(step), step, dt / factor)
+
+
 
 class SimRobot(Node):
     """Declares parameters, creates endpoints; the physics runs in :meth:`_physics_step`."""
@@ -133,6 +163,15 @@ class SimRobot(Node):
         self._lockstep_steps = p["lockstep_steps"]
         self._watchdog_on = self._clock_mode != "lockstep"
         self._publish_clock = p["publish_clock"]
+        self._clock_every = (1 if self._clock_mode == "lockstep"
+                             else max(1, round(p["publish_rate"] / p["clock_publish_rate"])))
+        self._clock_count = 0
+        self._clock_msg = Clock()
+        #: ROS time is the simulated time from 0 (Gazebo's convention) when this node
+        #: publishes /clock and follows it.
+        self._sim_time_origin = self._publish_clock and \
+            self.get_parameter("use_sim_time").value
+        self._pacing = Pacing(0.0, 0, self._dt / p["real_time_factor"])
         self._allow_moving_end = p["allow_nonzero_velocity_at_trajectory_end"]
         self._monitor_period = 1.0 / p["action_monitor_rate"]
         self._dynamics = Dynamics()
@@ -164,7 +203,7 @@ class SimRobot(Node):
         self._state_msg.speed_scaling_factor = 1.0
         self._timing = Timing()
         self._rejected = 0
-        self._ros_t0 = self.get_clock().now().nanoseconds * 1e-9
+        self._ros_t0 = self._ros_time_origin()
         self._js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
         self._status_pub = self.create_publisher(DiagnosticArray, names.SIM_STATUS, qos.STATE)
         self._clock_pub = (self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
@@ -184,7 +223,10 @@ class SimRobot(Node):
         self.create_service(Trigger, names.SIM_RESET, self._on_reset, qos_profile=qos.SERVICES)
         self.create_service(SetJointState, names.SIM_SET_STATE, self._on_set_state,
                             qos_profile=qos.SERVICES)
-        self.create_timer(1.0, self._publish_status)
+        self.create_service(StepSimulation, names.SIM_STEP, self._on_step,
+                            qos_profile=qos.SERVICES)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0, self._publish_status, clock=steady_clock())
         self._state_every = max(1, round(p["publish_rate"] / p["state_publish_rate"]))
         self._published = 0
         self._running = True
@@ -226,6 +268,16 @@ class SimRobot(Node):
                                        integer_range=[IntegerRange(from_value=1,
                                                                    to_value=1000, step=1)])),
             "publish_clock": (False, desc("Publish /clock (simulated time)")),
+            "clock_publish_rate": (250.0, desc(
+                "/clock rate (Hz, simulated time; lockstep: with every /joint_states). "
+                "Every node of a use_sim_time stack takes each /clock in a Python callback: "
+                "in fast mode 250 Hz of simulated time is thousands per wall second",
+                floating_point_range=positive(1.0, 20000.0))),
+            "real_time_factor": (1.0, ParameterDescriptor(
+                description="realtime clock: simulated seconds per wall second (2: twice "
+                            "as fast as the wall clock; as Gazebo's real_time_factor); "
+                            "may be set while running. fast runs as fast as it can",
+                floating_point_range=positive(0.01, 100.0))),
             "wake_period": (0.008, desc(
                 "realtime clock: the physics thread wakes this often (s) and runs the steps "
                 "of the publish periods since (each /joint_states leaves with its own stamp): "
@@ -271,6 +323,22 @@ class SimRobot(Node):
         return SegmentTolerances(Tolerances(position=path),
                                  Tolerances(position=goal, velocity=stopped),
                                  p["constraints.goal_time"])
+
+    def _ros_time_origin(self) -> float:
+        """ROS time (s) of simulated time 0: 0 with a simulated clock, else now - t."""
+        if self._sim_time_origin:
+            return 0.0
+        return self.get_clock().now().nanoseconds * 1e-9 - self._physics.t
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """``real_time_factor`` while running: the pacing changes from the current step."""
+        for param in params:
+            if param.name == "real_time_factor":
+                if not param.value > 0.0:
+                    return SetParametersResult(successful=False, reason="must be > 0")
+                self._pacing = self._pacing.with_factor(self._timing.steps, self._dt,
+                                                        float(param.value))
+        return SetParametersResult(successful=True)
 
     # --- inputs (executor thread) -------------------------------------------------------
     def _sim_now(self) -> float:
@@ -394,6 +462,27 @@ class SimRobot(Node):
                 self._physics_step()
             self._publish_state()
 
+    def _on_step(self, req: StepSimulation.Request,
+                 res: StepSimulation.Response) -> StepSimulation.Response:
+        """/kr6/sim/step: ``req.steps`` physics steps (lockstep only); /joint_states at
+        every publish period on the way, as the running clocks publish."""
+        if self._clock_mode != "lockstep":
+            res.success = False
+            res.message = f"step needs clock lockstep (this sim runs {self._clock_mode})"
+        elif not 1 <= req.steps <= MAX_STEPS_PER_REQUEST:
+            res.success = False
+            res.message = f"steps {req.steps}: must be 1 .. {MAX_STEPS_PER_REQUEST}"
+        else:
+            res.success, res.message = True, f"{req.steps} step(s)"
+        with self._lock:
+            for _ in range(req.steps if res.success else 0):
+                self._physics_step()
+                if self._timing.steps % self._publish_every == 0:
+                    self._publish_state()
+            res.total_steps = self._timing.steps
+            res.sim_time = self._physics.t
+        return res
+
     def _on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         with self._lock:
             self._physics.reset(self._q0, t=self._physics.t)
@@ -495,8 +584,7 @@ class SimRobot(Node):
         """
         stamp = self._fill_state(self._js_msg)
         self._js_pub.publish(self._js_msg)
-        if self._clock_pub is not None:
-            self._clock_pub.publish(Clock(clock=stamp))
+        self._tick_clock(stamp)
         self._published += 1
         if self._published % self._state_every == 0 and \
                 self._jtc_state_pub.get_subscription_count() > 0:
@@ -506,14 +594,24 @@ class SimRobot(Node):
         """Publish the first ``count`` messages of the burst buffer, in order."""
         for msg, clock in self._burst[:count]:
             self._js_pub.publish(msg)
-            if self._clock_pub is not None:
-                self._clock_pub.publish(clock)
+            self._tick_clock(clock.clock)
+
+    def _tick_clock(self, stamp: Time) -> None:
+        """/clock (publish_clock) with every ``clock_every``-th /joint_states."""
+        if self._clock_pub is None:
+            return
+        self._clock_count += 1
+        if self._clock_count >= self._clock_every:
+            self._clock_count = 0
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
 
     def _run(self) -> None:
         timing = self._timing
         timing.started_wall = time.monotonic()
+        self._pacing = Pacing(timing.started_wall, timing.steps, self._pacing.step_wall)
         with self._lock:
-            self._ros_t0 = self.get_clock().now().nanoseconds * 1e-9 - self._physics.t
+            self._ros_t0 = self._ros_time_origin()
         if self._clock_mode == "fast":
             self._run_fast()
         else:
@@ -549,7 +647,7 @@ class SimRobot(Node):
         per_wake = every * self._publishes_per_wake
         k = 0
         while self._running:
-            target = timing.started_wall + (k + per_wake) * self._dt
+            target = self._pacing.due(k + per_wake)
             lag = time.monotonic() - target
             if lag < 0:
                 time.sleep(-lag)
@@ -595,6 +693,8 @@ class SimRobot(Node):
             "clock": self._clock_mode, "mode": mode,
             "sim_time": f"{self._physics.t:.6f}", "steps": str(timing.steps),
             "real_time_factor": f"{self.real_time_factor():.6f}",
+            "target_real_time_factor": (f"{self._dt / self._pacing.step_wall:.6f}"
+                                        if self._clock_mode == "realtime" else "-"),
             "overruns": str(timing.overruns), "stalls": str(timing.stalls),
             "worst_lag_ms": f"{timing.worst_lag * 1e3:.3f}",
             "p99_lag_ms": f"{np.percentile(lags, 99) * 1e3:.3f}",

@@ -22,6 +22,8 @@ EXECUTE_MOTION = "/kr6/execute_motion"
 
 SIM_RESET = "/kr6/sim/reset"
 SIM_SET_STATE = "/kr6/sim/set_state"
+#: Advance a lock-step sim_robot by N physics steps (kr6_interfaces/StepSimulation).
+SIM_STEP = "/kr6/sim/step"
 
 #: The joint_trajectory_controller hosted by sim_robot (ros2_controllers' names,
 #: relative so that a namespaced stack keeps them under its namespace).

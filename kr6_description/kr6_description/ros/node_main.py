@@ -7,6 +7,7 @@ from typing import Callable
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 
@@ -36,12 +37,23 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         rclpy.try_shutdown()
 
 
-async def node_sleep(node: Node, seconds: float) -> None:
+def steady_clock() -> Clock:
+    """A clock that never follows ``/clock``: for bounded waits (discovery, start-up),
+    which must end even when simulated time stands still (``use_sim_time``)."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+async def node_sleep(node: Node, seconds: float, clock: Clock | None = None) -> None:
     """Wait ``seconds`` in a coroutine callback without blocking the node's
-    (single-threaded) executor: a one-shot timer completes a Future."""
+    (single-threaded) executor: a one-shot timer completes a Future.
+
+    The seconds are the node's ROS time (simulated under ``use_sim_time``) unless
+    ``clock`` is given (:func:`steady_clock` for a bounded wall-time wait).
+    """
     from rclpy.task import Future
     done = Future()
-    timer = node.create_timer(seconds, lambda: done.done() or done.set_result(None))
+    timer = node.create_timer(seconds, lambda: done.done() or done.set_result(None),
+                              clock=clock)
     try:
         await done
     finally:
