@@ -314,7 +314,7 @@ class MotionServer(Node):
         stalls = active.stream.stalls
         w = active.stream.window(self._now())
         self._trajectory_pub.publish(trajectory_cdr(
-            self._joint_names, float(w.tau[0]), w.tau - w.tau[0], w.q, w.v, w.a))
+            self._joint_names, float(w.tau[0]), w.time_from_start, w.q, w.v, w.a))
         active.sent_all = w.reaches_end
         if active.stream.stalls > stalls:
             self.get_logger().warning(

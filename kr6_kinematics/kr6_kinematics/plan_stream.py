@@ -37,8 +37,11 @@ BRAKE_TIME_S = 0.2
 class Window:
     """Samples at ``tau`` (N,) s (ROS clock) of plan times ``s`` (N,) with ``rate`` (N,);
     ``q, v, a`` (N, 6); ``tail`` the index where the braking tail starts (N: none, the
-    plan ends inside the window)."""
+    plan ends inside the window); ``k0`` the grid index of the first sample and
+    ``time_from_start`` (N,) s the samples' times after it (exact multiples of dt)."""
 
+    k0: int
+    time_from_start: np.ndarray
     tau: np.ndarray
     s: np.ndarray
     rate: np.ndarray
@@ -75,6 +78,9 @@ class PlanStream:
         self.stalls = 0
 
     def _grid(self, tau: float) -> int:
+        """Grid index at or before ROS time ``tau`` (s). Only for a clock reading: a
+        window's own samples carry their index (``Window.k0``), since at ROS epochs
+        (~1.8e9 s) ``t0 + k dt`` is off its grid point by up to 2.4e-7 s."""
         return int(math.floor((tau - self.t0) / self.dt + 1e-9))
 
     def _state_at(self, k: int) -> tuple[float, float, bool]:
@@ -82,7 +88,7 @@ class PlanStream:
         w = self.last
         if w is None:
             return 0.0, 1.0, False
-        i = k - self._grid(w.tau[0])
+        i = k - w.k0
         if i >= len(w.tau):
             return float(w.s[-1]), 0.0, not w.reaches_end
         i = max(i, 0)
@@ -119,10 +125,10 @@ class PlanStream:
         slopes = np.concatenate([slope_main, -r_end * dsmooth / (self.brake_steps * self.dt)])
         s = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (rates[1:] + rates[:-1]) * self.dt)])
         end = np.flatnonzero(s >= duration - 1e-12)
-        if end.size:
+        if end.size and end[0] < n_main:            # the plan ends in the main part
             count = tail = int(end[0]) + 1
-        else:
-            count, tail = len(s), n_main
+        else:                                      # a tail (cut where the plan ends)
+            count, tail = (int(end[0]) + 1 if end.size else len(s)), n_main
         s, rates, slopes = np.minimum(s[:count], duration), rates[:count], slopes[:count]
         q, v_p, a_p = self.plan.evaluate(s)
         v = v_p * rates[:, None]
@@ -130,8 +136,9 @@ class PlanStream:
         if end.size:
             v[-1] = 0.0
             a[-1] = 0.0
-        tau = self.t0 + (k0 + np.arange(count)) * self.dt
-        window = Window(tau, s, rates, q, v, a, tail)
+        steps = np.arange(count)
+        tau = self.t0 + (k0 + steps) * self.dt
+        window = Window(k0, steps * self.dt, tau, s, rates, q, v, a, tail)
         self.last = window
         keep = self._hist_tau < tau[0]
         self._hist_tau = np.concatenate([self._hist_tau[keep], tau])
@@ -155,8 +162,8 @@ class PlanStream:
         starts then must start from (its end at rest once past it)."""
         w = self.last
         k = int(math.ceil((tau - self.t0) / self.dt - 1e-9))
-        i = min(max(k - self._grid(w.tau[0]), 0), len(w.tau) - 1)
-        if k - self._grid(w.tau[0]) >= len(w.tau):
+        i = min(max(k - w.k0, 0), len(w.tau) - 1)
+        if k - w.k0 >= len(w.tau):
             return tau, w.q[-1].copy(), np.zeros(6), np.zeros(6)
         return float(w.tau[i]), w.q[i].copy(), w.v[i].copy(), w.a[i].copy()
 

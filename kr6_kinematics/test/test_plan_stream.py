@@ -12,6 +12,8 @@ from kr6_kinematics.motion import MotionPlanner, MotionSegment
 from kr6_kinematics.plan_stream import PlanStream
 
 T0 = 1000.0
+#: A ROS clock reading of today (s): t0 + k dt is off its grid point by up to 2.4e-7 s.
+T0_EPOCH = 1797361053.5734522
 PERIOD, LEAD = 0.1, 0.15
 EXACT = 1e-9
 CONTINUOUS_Q = 1e-6      # rad between consecutive references at a window switch
@@ -52,6 +54,22 @@ def test_windows_on_time_are_the_plan_at_its_stamps(lin_plan):
     for t, q, s in refs:
         assert abs(s - (t - T0)) < EXACT
         np.testing.assert_allclose(q, lin_plan.evaluate(t - T0)[0], atol=EXACT)
+    assert stream.stalls == 0
+
+
+def test_windows_at_a_ros_epoch_continue_the_plan_time_exactly(lin_plan):
+    """Each window starts at the plan time its grid point has (no sample skipped at a
+    window switch, however ``t0 + k dt`` rounds at 1.8e9 s)."""
+    stream = PlanStream(lin_plan, T0_EPOCH, PERIOD, LEAD)
+    rng = np.random.default_rng(7)
+    now = T0_EPOCH - 0.02
+    while not stream.done(now):
+        w = stream.window(now)
+        n = min(w.tail, len(w.tau))
+        np.testing.assert_allclose(w.s[:n], (w.k0 + np.arange(n)) * stream.dt, atol=EXACT)
+        np.testing.assert_allclose(w.q[:n], lin_plan.evaluate(w.s[:n])[0], atol=EXACT)
+        np.testing.assert_array_equal(w.time_from_start, np.arange(len(w.tau)) * stream.dt)
+        now += PERIOD + rng.uniform(0.0, 0.01)
     assert stream.stalls == 0
 
 
