@@ -165,7 +165,8 @@ class SimRobot(Node):
         self._timing = Timing()
         self._rejected = 0
         self._ros_t0 = self.get_clock().now().nanoseconds * 1e-9
-        self._js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
+        self._js_pub = self.create_publisher(JointState, names.JOINT_STATES,
+                                             qos.STATE_CONSUMER)
         self._status_pub = self.create_publisher(DiagnosticArray, names.SIM_STATUS, qos.STATE)
         self._clock_pub = (self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
                            if self._publish_clock else None)

@@ -24,9 +24,11 @@ STATE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE)
 
-#: Subscriptions that must see every state message (robot_state_publisher's
-#: /joint_states: a /tf for each): deep, so that host stalls and the fast sim's bursts
-#: queue whole.
+#: Both ends of a state stream that must arrive whole: sim_robot's /joint_states writer
+#: and the subscriptions that must see every message (robot_state_publisher: a /tf for
+#: each). Deep, so that host stalls and the fast sim's bursts queue whole: a reliable
+#: keep-last writer overwrites what a reader has not acknowledged yet (with depth 100,
+#: 12 ms of the fast sim's ~8,000 msgs/s, robot_state_publisher missed 2-10 %).
 STATE_CONSUMER = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
