@@ -28,6 +28,36 @@ READY_TIMEOUT_S = 30.0
 #: A readiness request unanswered this long (s) is sent again.
 READY_RESEND_S = 1.0
 DEFAULT_RUNS_DIR = Path(os.environ.get("KR6_RUNS_DIR", Path.cwd() / "runs"))
+#: ``--sim-time``: sim_robot's clock modes that publish a simulated /clock.
+SIM_TIME_MODES = ("fast", "lockstep")
+#: /clock rate on simulated time (Hz of simulated time): every node takes each /clock in
+#: a Python callback, and fast mode runs tens of times the wall clock.
+SIM_CLOCK_RATE_HZ = 50.0
+#: motion_server on simulated time (s of simulated time): a wall-clock delay of the
+#: streamer, or of a first window on its way, counts as many times as the simulation
+#: outruns the wall clock (and a lock-step sim may be stepped by seconds at once), so
+#: the lead and the start lead are seconds long; windows twice as long as their period
+#: keep the controller's cost per simulated second as on the wall clock.
+SIM_WINDOW_PERIOD_S = 2.0
+SIM_WINDOW_LEAD_S = 4.0
+SIM_START_LEAD_S = 2.0
+
+
+def sim_time_params(mode: str, names: list[str]) -> dict[str, list[str]]:
+    """Parameters of a stack on simulated time: every node follows /clock, sim_robot
+    runs ``mode`` (fast | lockstep) and publishes it, motion_server streams long
+    windows (the same plan samples: the same motion)."""
+    if mode not in SIM_TIME_MODES:
+        raise ValueError(f"sim time '{mode}' is not one of {SIM_TIME_MODES}")
+    params = {name: ["use_sim_time:=true"] for name in names}
+    if "sim_robot" in params:
+        params["sim_robot"] += [f"clock:={mode}", "publish_clock:=true",
+                                f"clock_publish_rate:={SIM_CLOCK_RATE_HZ}"]
+    if "motion_server" in params:
+        params["motion_server"] += [f"window_period:={SIM_WINDOW_PERIOD_S}",
+                                    f"window_lead:={SIM_WINDOW_LEAD_S}",
+                                    f"start_lead:={SIM_START_LEAD_S}"]
+    return params
 
 
 class BringupError(RuntimeError):
@@ -44,8 +74,9 @@ class NodeRecord:
     ready_s: float | None = None
 
 
-def _ready_checks(names: list[str], record_file: str | None):
-    """A probe node on the domain and one readiness predicate per node."""
+def _ready_checks(names: list[str], record_file: str | None, lockstep: bool = False):
+    """A probe node on the domain and one readiness predicate per node (a lock-step
+    sim_robot publishes only when stepped: its step service answers instead)."""
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.context import Context
@@ -57,7 +88,7 @@ def _ready_checks(names: list[str], record_file: str | None):
     from kr6_description.ros import names as wire
     from kr6_description.ros import qos
     from kr6_interfaces.action import ExecuteMotion
-    from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK
+    from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK, StepSimulation
 
     context = Context()
     rclpy.init(context=context)
@@ -95,7 +126,8 @@ def _ready_checks(names: list[str], record_file: str | None):
         "robot_state_publisher": lambda: seen["urdf"],
         "kinematics_server": service_answers(GetPositionFK, wire.COMPUTE_FK),
         "dynamics_server": service_answers(GetInverseDynamics, wire.COMPUTE_INVERSE_DYNAMICS),
-        "sim_robot": lambda: seen["joint_states"],
+        "sim_robot": (service_answers(StepSimulation, wire.SIM_STEP) if lockstep
+                      else lambda: seen["joint_states"]),
         "motion_server": motion.server_is_ready,
         "foxglove_bridge": lambda: seen["bridge"],
         "kr6_record": lambda: record_file is not None and any(
@@ -111,10 +143,12 @@ def _ready_checks(names: list[str], record_file: str | None):
 
 def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
        foreground: bool = False, ready_timeout_s: float = READY_TIMEOUT_S,
-       params: dict[str, list[str]] | None = None) -> int:
+       params: dict[str, list[str]] | None = None, sim_time: str | None = None) -> int:
     """Start the stack; returns the process exit code (0 = everything ready).
 
-    ``params`` maps a node name to its ``name:=value`` ROS parameter overrides.
+    ``params`` maps a node name to its ``name:=value`` ROS parameter overrides (after
+    those of ``sim_time``: None = wall clock, else fast | lockstep, see
+    :func:`sim_time_params`).
     """
     lease: DomainLease | None = None
     if domain_id is None and "ROS_DOMAIN_ID" not in os.environ:
@@ -128,15 +162,18 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
     all_names = list(names) + (["kr6_record"] if record else [])
+    merged = sim_time_params(sim_time, all_names) if sim_time else {}
+    for name, overrides in (params or {}).items():
+        merged.setdefault(name, []).extend(overrides)
     keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
     procs: list[NodeProcess] = []
     t0 = time.monotonic()
     for name in all_names:
         args = [record] if name == "kr6_record" else None
-        ros_args = [x for p in (params or {}).get(name, []) for x in ("-p", p)]
+        ros_args = [x for p in merged.get(name, []) for x in ("-p", p)]
         procs.append(NodeProcess.start(name, node_command(name, ros_args, args), env, log_dir,
                                        detach=not foreground, pass_fds=keep_lease))
-    executor, checks, close = _ready_checks(all_names, record)
+    executor, checks, close = _ready_checks(all_names, record, sim_time == "lockstep")
     records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
     failed: list[str] = []
     try:
@@ -272,6 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--timeout", type=float, default=READY_TIMEOUT_S)
     p_up.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                       help="a ROS parameter for one node, e.g. sim_robot:clock:=fast")
+    p_up.add_argument("--sim-time", choices=SIM_TIME_MODES,
+                      help="simulated time: sim_robot's fast or lock-step clock publishes "
+                           "/clock and every node takes use_sim_time")
     for name in ("status", "down"):
         sub.add_parser(name)
     parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS_DIR)
@@ -291,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or ":=" not in assignment:
                 parser.error(f"--param {item}: expected NODE:NAME:=VALUE")
             params.setdefault(node, []).append(assignment)
-        return up(names, args.domain, record, run_dir, args.foreground, args.timeout, params)
+        return up(names, args.domain, record, run_dir, args.foreground, args.timeout, params,
+                  args.sim_time)
     if args.command == "status":
         return status(args.runs_dir)
     return down(args.runs_dir)

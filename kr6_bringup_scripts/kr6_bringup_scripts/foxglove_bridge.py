@@ -72,7 +72,7 @@ from kr6_bringup_scripts.msg_definitions import (MessageDefinitionError, Message
                                                  canonical_type_name, message_class)
 from kr6_bringup_scripts.recorder import subscription_qos
 from kr6_description.ros import names, qos
-from kr6_description.ros.node_main import run_node
+from kr6_description.ros.node_main import run_node, steady_clock
 from kr6_description.ros.service_thread import NotForTheExecutor
 
 DEFAULT_ADDRESS = "127.0.0.1"
@@ -308,8 +308,10 @@ class FoxgloveBridge(Node):
                                            daemon=True)
         self._forwarder.start()
         self._discover()
-        self.create_timer(DISCOVERY_PERIOD_S, self._on_discover)
-        self.create_timer(STATUS_PERIOD_S, self._publish_status)
+        # Wall clock: discovery and the forwarding figures go on while simulated time
+        # (use_sim_time) stands still.
+        self.create_timer(DISCOVERY_PERIOD_S, self._on_discover, clock=steady_clock())
+        self.create_timer(STATUS_PERIOD_S, self._publish_status, clock=steady_clock())
         self.get_logger().info(f"listening on {self.url} (subprotocol {SUBPROTOCOL}, "
                                f"{queue_size} messages queued per client)")
 

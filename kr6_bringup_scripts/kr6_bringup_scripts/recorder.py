@@ -21,7 +21,10 @@ its publishers (transient local if all publishers are: ``/robot_description``,
 waiting message each 50 ms straight into the
 :class:`~kr6_bringup_scripts.bag_writer.BagWriter` (a quarter of the CPU of one executor
 callback per message); the executor only polls the graph and serves parameters.
-``log_time`` is the DDS receive time, ``publish_time`` the DDS source time.
+``log_time`` is the DDS receive time, ``publish_time`` the DDS source time; under
+``use_sim_time`` both are mapped to simulated time (:class:`SimTimeMap`, as rosbag2
+stamps with its node clock), so that a bag of a faster-than-real-time run replays at
+simulated speed. Discovery runs on the wall clock either way.
 
 On SIGINT/SIGTERM (rclpy shuts the context down, ``spin`` returns) the last waiting
 messages are taken and the bag is closed with summary and index; a line per topic is
@@ -56,6 +59,7 @@ from kr6_bringup_scripts.bag_writer import (DURATION_INFINITE_NS, BagError, BagW
 from kr6_bringup_scripts.msg_definitions import (MessageDefinitionError, MessageDefinitions,
                                                  canonical_type_name, message_class)
 from kr6_description.ros import names
+from kr6_description.ros.node_main import steady_clock
 from kr6_description.ros.qos import RECORDER, TOPIC_QOS
 from kr6_description.ros.service_thread import NotForTheExecutor
 
@@ -99,6 +103,30 @@ class TopicSelection:
         if self.topics or self.regex:
             return topic in self.topics or bool(self.regex and re.search(self.regex, topic))
         return self.include_hidden or not any(p.startswith("_") for p in topic.split("/"))
+
+
+@dataclass
+class SimTimeMap:
+    """DDS receive times (wall ns) -> simulated time (ns), for log times under
+    ``use_sim_time``.
+
+    Every drain observes (wall now, ROS now); a message taken then was received since
+    the previous drain and gets the simulated time extrapolated back from this
+    observation at the rate of simulated over wall time since the previous one (the
+    newest ROS time until there are two).
+    """
+
+    wall_ns: int = 0
+    sim_ns: int = 0
+    rate: float = 0.0
+
+    def observe(self, wall_ns: int, sim_ns: int) -> None:
+        if self.wall_ns and wall_ns > self.wall_ns:
+            self.rate = max(0.0, (sim_ns - self.sim_ns) / (wall_ns - self.wall_ns))
+        self.wall_ns, self.sim_ns = wall_ns, sim_ns
+
+    def to_sim(self, wall_ns: int) -> int:
+        return max(0, self.sim_ns - int((self.wall_ns - wall_ns) * self.rate))
 
 
 def offered_qos(profile: QoSProfile) -> OfferedQos:
@@ -206,6 +234,8 @@ class Recorder(Node):
         self._ignored: set[str] = set()
         self._best_effort = best_effort
         self._errors = 0
+        self._sim_time = (SimTimeMap() if self.get_parameter("use_sim_time").value
+                          else None)
         self.closed = False
         # The drain thread and discovery (executor thread) share subscriptions and writer.
         self._lock = threading.Lock()
@@ -215,7 +245,7 @@ class Recorder(Node):
                 self._subscribe(name, type_name, [TOPIC_QOS[name]])
         self._discover()
         self._wait_matched(MATCH_TIMEOUT_S)
-        self.create_timer(DISCOVERY_PERIOD_S, self._on_discover)
+        self.create_timer(DISCOVERY_PERIOD_S, self._on_discover, clock=steady_clock())
         self._drainer = threading.Thread(target=self._drain_loop, name="bag-drain",
                                          daemon=True)
         self._drainer.start()
@@ -356,6 +386,8 @@ class Recorder(Node):
     def drain(self) -> int:
         """Take every waiting message of every subscription into the writer."""
         taken = 0
+        if self._sim_time is not None:
+            self._sim_time.observe(time.time_ns(), self.get_clock().now().nanoseconds)
         for rec in self._recorded:
             if rec.name not in self._ignored:
                 taken += self._drain_one(rec)
@@ -383,6 +415,9 @@ class Recorder(Node):
                 count += 1
                 log_time = info.get("received_timestamp") or time.time_ns()
                 publish_time = info.get("source_timestamp") or log_time
+                if self._sim_time is not None:
+                    log_time = self._sim_time.to_sim(log_time)
+                    publish_time = self._sim_time.to_sim(publish_time)
                 sequence = info.get("publication_sequence_number") or 0
                 writer.write(rec.topic_id, data, log_time, publish_time, sequence)
                 stamp = header_stamp_ns(data) if has_header else None

@@ -111,3 +111,16 @@ def test_command_lines():
     assert opts.rate == 2.0 and opts.clock == 100.0 and opts.loop
     assert player.parse_args(["x", "--clock", "50"]).clock == 50.0
     assert player.main(["/nonexistent/bag.mcap"]) == 1
+
+
+def test_sim_time_map_extrapolates_receive_times_at_the_simulated_rate():
+    sim = recorder.SimTimeMap()
+    sim.observe(wall_ns=1_000 * MS, sim_ns=7_000 * MS)
+    assert sim.to_sim(990 * MS) == 7_000 * MS, "one observation: the newest ROS time"
+    sim.observe(wall_ns=1_050 * MS, sim_ns=9_500 * MS)   # 50 ms wall, 2.5 s simulated
+    assert sim.rate == pytest.approx(50.0)
+    assert sim.to_sim(1_050 * MS) == 9_500 * MS
+    assert sim.to_sim(1_040 * MS) == 9_000 * MS
+    assert sim.to_sim(0) == 0, "never before simulated time 0"
+    sim.observe(wall_ns=1_100 * MS, sim_ns=9_500 * MS)   # paused
+    assert sim.to_sim(1_060 * MS) == 9_500 * MS

@@ -23,7 +23,7 @@ trajectory is published on
   matched to the plan by stamp) from the programmed path.
 * A pose on ``/kr6/goal_pose`` (PoseStamped of tool0 in base_link) is a PTP there; it
   preempts whatever runs, smoothly: the new plan starts on a sample of the running one,
-  ``START_LEAD_S`` ahead, from its state there (a running action goal is aborted with a
+  ``start_lead`` ahead, from its state there (a running action goal is aborted with a
   message saying so); its first window goes out from the callback.
 
 One single-threaded executor serves everything and no thread of its own: the action's
@@ -34,6 +34,10 @@ the running goal's deviation maxima) by polling, not by the executor: a subscrip
 drained when a plan starts and every window period while one runs, so that holding
 still costs next to nothing (an rclpy executor wake-up per message would cost about 10 %
 of a core at 250 Hz).
+
+Time is the node's ROS time (``use_sim_time``: sim_robot's simulated ``/clock``):
+windows, stamps, feedback, the settling wait, a state's age and the result's
+duration; only the bounded waits for start-up (``STATE_WAIT_S``) run on the wall clock.
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from kr6_description.ros.node_main import node_sleep, run_node
+from kr6_description.ros.node_main import node_sleep, run_node, steady_clock
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
@@ -80,8 +84,9 @@ STATE_MAX_AGE_S = 0.5
 #: How long a goal waits for the first joint states after start-up (s; a sim_robot
 #: started beside this node takes several seconds to come up on a loaded host).
 STATE_WAIT_S = 15.0
-#: A new plan starts this far ahead (s), on a sample of the running one: its first
-#: window reaches the controller before it starts, which then switches exactly there.
+#: A new plan starts this far ahead (s; parameter ``start_lead``), on a sample of the
+#: running one: its first window reaches the controller before it starts, which then
+#: switches exactly there.
 START_LEAD_S = 0.02
 #: /kr6/planned_trajectory carries at most this many samples (100 s at 250 Hz, 4.4 MB
 #: latched); a longer plan is sent every k-th sample (bench/bench_memory.py).
@@ -160,10 +165,12 @@ class Deviation:
         decoded = [deserialize_message(d, JointState) for d in data]
         stamps = np.array([time_to_seconds(m.header.stamp) for m in decoded])
         keep = np.flatnonzero((stamps >= self.stream.t0) & (stamps <= self.stream.last.tau[-1]))
+        # Map the stamps before forgetting: a batch may span more than the second kept
+        # (simulated time in fast mode runs seconds between two takes).
+        t = self.stream.plan_time(stamps)
         self.stream.forget_before(float(stamps.max()) - 1.0)
         if len(keep) == 0:
             return
-        t = self.stream.plan_time(stamps)
         q = np.array([decoded[i].position for i in keep])
         match = np.clip(np.rint(t[keep] / plan.dt).astype(int), 0, len(plan.t) - 1)
         segment = plan.segment_index[match]
@@ -199,12 +206,21 @@ class MotionServer(Node):
                 FloatingPointRange(from_value=10.0, to_value=2000.0)])).value
         self._period = self.declare_parameter("window_period", 0.1, ParameterDescriptor(
             description="A window of the plan is sent every this long (s)", read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)])).value
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)])).value
         self._lead = self.declare_parameter("window_lead", 0.15, ParameterDescriptor(
             description="Each window reaches this far beyond the next one (s): a host stall "
-                        "of this node shorter than that never starves the robot",
+                        "of this node shorter than that never starves the robot (on "
+                        "simulated time faster than the wall clock the stall counts "
+                        "that many times: ./kr6 up --sim-time sets 4 s)",
             read_only=True, floating_point_range=[
-                FloatingPointRange(from_value=0.02, to_value=2.0)])).value
+                FloatingPointRange(from_value=0.02, to_value=60.0)])).value
+        self._start_lead = self.declare_parameter("start_lead", START_LEAD_S, ParameterDescriptor(
+            description="A plan starts this long after it is ready, or after now on the "
+                        "running one (s): its first window reaches the controller first "
+                        "(simulated time faster than the wall clock needs longer: "
+                        "./kr6 up --sim-time sets 2 s)",
+            read_only=True, floating_point_range=[
+                FloatingPointRange(from_value=0.001, to_value=10.0)])).value
         self._kin = Kinematics(tool=tool or None)
         self._planner = MotionPlanner(self._kin, dt=1.0 / rate)
         self._planners = {self._kin.tool.name: self._planner}
@@ -212,6 +228,8 @@ class MotionServer(Node):
         self._joint_names = list(self._kin.model.joint_names)
         self._active: Active | None = None
         self._latest: tuple[float, bytes] | None = None
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._newest_stamp = 0.0
         self._pending_pose: tuple[float, np.ndarray] | None = None
         self._trajectory_pub = self.create_publisher(JointTrajectory,
                                                      names.JTC_JOINT_TRAJECTORY, qos.COMMAND)
@@ -240,8 +258,12 @@ class MotionServer(Node):
 
     # --- clock and state --------------------------------------------------------------
     def _now(self) -> float:
-        """ROS time (s)."""
-        return self.get_clock().now().nanoseconds * 1e-9
+        """ROS time (s); on simulated time at least the newest /joint_states stamp taken
+        (the clock moves only when the executor takes a /clock: after a long callback,
+        planning a program say, it is stale by that callback's wall time times the
+        simulation's speed)."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        return max(now, self._newest_stamp) if self._sim_time else now
 
     def _take_states(self, into: Deviation | None = None) -> None:
         """Take the /joint_states that arrived (polled: holding still costs nothing).
@@ -251,7 +273,10 @@ class MotionServer(Node):
         taken = take_waiting(self._states_sub)
         if not taken:
             return
-        self._latest = (time.monotonic(), taken[-1][0])
+        if self._sim_time:
+            newest = deserialize_message(taken[-1][0], JointState).header.stamp
+            self._newest_stamp = max(self._newest_stamp, time_to_seconds(newest))
+        self._latest = (self._now(), taken[-1][0])
         if into is None and self._active is not None:
             into = self._active.deviation
         if into is not None:
@@ -260,7 +285,7 @@ class MotionServer(Node):
     def _state_is_recent(self) -> bool:
         self._take_states()
         return (self._latest is not None
-                and time.monotonic() - self._latest[0] <= STATE_MAX_AGE_S)
+                and self._now() - self._latest[0] <= STATE_MAX_AGE_S)
 
     def _measured_q(self) -> np.ndarray:
         """The newest /joint_states positions (INVALID_GOAL if none is recent)."""
@@ -285,11 +310,11 @@ class MotionServer(Node):
         """(ROS time, q, v, a) a new plan starts from: on the running plan, or at rest.
 
         At rest the time is None: the plan starts when it is ready (planning a long
-        program takes a while), ``START_LEAD_S`` after :meth:`_begin`.
+        program takes a while), ``start_lead`` after :meth:`_begin`.
         """
         active = self._active
         if active is not None:
-            return active.stream.state_at(self._now() + START_LEAD_S)
+            return active.stream.state_at(self._now() + self._start_lead)
         zero = np.zeros(6)
         return None, self._measured_q(), zero, zero
 
@@ -298,7 +323,7 @@ class MotionServer(Node):
         """Make ``plan`` (from ROS time t0) the streamed one; its first window goes now."""
         self._take_states()
         if t0 is None:
-            t0 = self._now() + START_LEAD_S
+            t0 = self._now() + self._start_lead
         if self._active is not None:
             self._active.outcome = self._active.outcome or f"preempted by {owner}"
         active = Active(plan, t0, owner, PlanStream(plan, t0, self._period, self._lead))
@@ -448,10 +473,11 @@ class MotionServer(Node):
         await node_sleep(self, seconds)
 
     async def _wait_for_state(self) -> None:
-        """Bounded wait for fresh joint states (discovery right after start-up)."""
+        """Bounded wait (wall clock) for fresh joint states (discovery after start-up)."""
         deadline = time.monotonic() + STATE_WAIT_S
+        wall = steady_clock()
         while time.monotonic() < deadline and not self._state_is_recent():
-            await self._sleep(0.02)
+            await node_sleep(self, 0.02, wall)
 
     async def _execute(self, goal_handle) -> ExecuteMotion.Result:
         result = ExecuteMotion.Result()
@@ -484,15 +510,16 @@ class MotionServer(Node):
             release_free_memory()
 
     async def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
-        start = time.monotonic()
+        started = active.t0
         feedback = ExecuteMotion.Feedback()
         while self._active is active:
             await self._sleep(FEEDBACK_PERIOD_S)
             if self._active is not active:
                 break
+            self._take_states()
             if goal_handle.is_cancel_requested and not active.stopping:
                 t0, q, v, a = self._start()
-                t0 = t0 or self._now() + START_LEAD_S
+                t0 = t0 or self._now() + self._start_lead
                 plan = self._planner.plan_stop(q, v, a)
                 stop = Active(plan, t0, active.owner,
                               PlanStream(plan, t0, self._period, self._lead), stopping=True)
@@ -507,7 +534,11 @@ class MotionServer(Node):
             feedback.setpoint = JointState(name=self._joint_names, position=q.tolist(),
                                            velocity=v.tolist())
             goal_handle.publish_feedback(feedback)
-        result.duration = time.monotonic() - start
+        # From the plan's start to its last sample (stalls included), as the controller
+        # ran it: not quantised by the window period in which the end is noticed.
+        last = active.stream.last
+        result.duration = (float(last.tau[-1]) if last is not None and last.reaches_end
+                           else self._now()) - started
         if active.outcome:
             result.error_code.val = ErrorCodes.FAILURE
             result.message = active.outcome
