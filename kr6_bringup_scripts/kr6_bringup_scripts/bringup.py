@@ -28,11 +28,12 @@ READY_TIMEOUT_S = 30.0
 #: A readiness request unanswered this long (s) is sent again.
 READY_RESEND_S = 1.0
 DEFAULT_RUNS_DIR = Path(os.environ.get("KR6_RUNS_DIR", Path.cwd() / "runs"))
-#: ``--sim-time``: sim_robot's clock modes that publish a simulated /clock.
-SIM_TIME_MODES = ("fast", "lockstep")
+#: ``--sim-time``: sim_robot's clock modes that publish a simulated /clock (realtime:
+#: paced at its ``real_time_factor``).
+SIM_TIME_MODES = ("fast", "lockstep", "realtime")
 #: /clock rate on simulated time (Hz of simulated time): every node takes each /clock in
 #: a Python callback, and fast mode runs tens of times the wall clock.
-SIM_CLOCK_RATE_HZ = 50.0
+SIM_CLOCK_RATE_HZ = 20.0
 #: motion_server on simulated time (s of simulated time): a wall-clock delay of the
 #: streamer, or of a first window on its way, counts as many times as the simulation
 #: outruns the wall clock (and a lock-step sim may be stepped by seconds at once), so
@@ -40,12 +41,12 @@ SIM_CLOCK_RATE_HZ = 50.0
 #: keep the controller's cost per simulated second as on the wall clock.
 SIM_WINDOW_PERIOD_S = 2.0
 SIM_WINDOW_LEAD_S = 4.0
-SIM_START_LEAD_S = 2.0
+SIM_START_LEAD_S = 5.0
 
 
 def sim_time_params(mode: str, names: list[str]) -> dict[str, list[str]]:
     """Parameters of a stack on simulated time: every node follows /clock, sim_robot
-    runs ``mode`` (fast | lockstep) and publishes it, motion_server streams long
+    runs ``mode`` (fast | lockstep | realtime) and publishes it, motion_server streams long
     windows (the same plan samples: the same motion)."""
     if mode not in SIM_TIME_MODES:
         raise ValueError(f"sim time '{mode}' is not one of {SIM_TIME_MODES}")
@@ -310,8 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                       help="a ROS parameter for one node, e.g. sim_robot:clock:=fast")
     p_up.add_argument("--sim-time", choices=SIM_TIME_MODES,
-                      help="simulated time: sim_robot's fast or lock-step clock publishes "
-                           "/clock and every node takes use_sim_time")
+                      help="simulated time: sim_robot's clock (fast, lock-step, or realtime "
+                           "paced by --param sim_robot:real_time_factor:=F) publishes /clock "
+                           "and every node takes use_sim_time")
     for name in ("status", "down"):
         sub.add_parser(name)
     parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS_DIR)

@@ -218,7 +218,7 @@ class MotionServer(Node):
             description="A plan starts this long after it is ready, or after now on the "
                         "running one (s): its first window reaches the controller first "
                         "(simulated time faster than the wall clock needs longer: "
-                        "./kr6 up --sim-time sets 2 s)",
+                        "./kr6 up --sim-time sets 5 s)",
             read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=0.001, to_value=10.0)])).value
         self._kin = Kinematics(tool=tool or None)
