@@ -214,13 +214,14 @@ class MotionServer(Node):
                         "that many times: ./kr6 up --sim-time sets 4 s)",
             read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=0.02, to_value=60.0)])).value
-        self._start_lead = self.declare_parameter("start_lead", START_LEAD_S, ParameterDescriptor(
-            description="A plan starts this long after it is ready, or after now on the "
-                        "running one (s): its first window reaches the controller first "
-                        "(simulated time faster than the wall clock needs longer: "
-                        "./kr6 up --sim-time sets 5 s)",
-            read_only=True, floating_point_range=[
-                FloatingPointRange(from_value=0.001, to_value=10.0)])).value
+        self._start_lead = self.declare_parameter(
+            "start_lead", START_LEAD_S, ParameterDescriptor(
+                description="A plan starts this long after it is ready, or after now on the "
+                            "running one (s): its first window reaches the controller "
+                            "first (simulated time faster than the wall clock needs "
+                            "longer: ./kr6 up --sim-time sets 5 s)",
+                read_only=True, floating_point_range=[
+                    FloatingPointRange(from_value=0.001, to_value=10.0)])).value
         self._kin = Kinematics(tool=tool or None)
         self._planner = MotionPlanner(self._kin, dt=1.0 / rate)
         self._planners = {self._kin.tool.name: self._planner}
