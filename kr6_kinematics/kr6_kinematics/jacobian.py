@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from kr6_kinematics.fk import Geometry, chain_from_sincos, tool_scalar
+from kr6_kinematics.fk import Geometry, chain_from_sincos, flange_batch, sincos
 
 #: Default distance (rad) of q5 from 0 or +-pi that counts as near the wrist singularity.
 WRIST_THRESHOLD = 0.05
@@ -57,38 +57,55 @@ class SingularityReport:
         return self.wrist or self.shoulder or self.elbow
 
 
-def geometric_jacobian(g: Geometry, t: Sequence[float], frame: int) -> np.ndarray:
-    """6x6 Jacobian of frame ``frame`` (0 base, 1..6 link_i, 7 flange, 8 tool0) at DH angles t.
+def geometric_jacobian_batch(g: Geometry, Q: np.ndarray, frame: int) -> np.ndarray:
+    """Jacobians (N, 6, 6) of frame ``frame`` (0 base, 1..6 link_i, 7 flange, 8 tool0) at
+    joint vectors Q (N, 6) rad, vectorised over N (the only Jacobian code of kr6).
 
     Columns of joints that do not move the frame are zero.
     """
-    cs = [(math.cos(x), math.sin(x)) for x in t]
-    links = np.array(chain_from_sincos(g, cs, 6)).reshape(6, 3, 4)
+    n = Q.shape[0]
+    J = np.zeros((n, 6, 6))
     if frame == 0:
-        return np.zeros((6, 6))
-    if frame <= 6:
-        moving, p = frame, links[frame - 1, :, 3]
-    else:
-        moving = 6
-        p = np.array(tool_scalar(g, *t, tool=frame == 8)).reshape(3, 4)[:, 3]
-    Z = links[:moving, :, 2]
-    P = links[:moving, :, 3]
-    J = np.zeros((6, 6))
-    J[:3, :moving] = np.cross(Z, p - P).T
-    J[3:, :moving] = Z.T
+        return J
+    moving = min(frame, 6)
+    c, s = sincos(Q[:, :moving].T + np.asarray(g.theta_offset[:moving])[:, None])
+    links = chain_from_sincos(g, list(zip(c, s)), moving)
+    Z = np.empty((n, 3, moving))
+    P = np.empty((n, 3, moving))
+    for i, X in enumerate(links):
+        Z[:, 0, i], Z[:, 1, i], Z[:, 2, i] = X[2], X[6], X[10]
+        P[:, 0, i], P[:, 1, i], P[:, 2, i] = X[3], X[7], X[11]
+    p = P[:, :, -1] if frame <= 6 else flange_batch(g, Q, frame == 8)[:, :3, 3]
+    J[:, :3, :moving] = np.cross(Z, p[:, :, None] - P, axis=1)
+    J[:, 3:, :moving] = Z
     return J
 
 
-def singularity_report(g: Geometry, t: Sequence[float],
+def geometric_jacobian(g: Geometry, q: Sequence[float], frame: int) -> np.ndarray:
+    """6x6 Jacobian of :func:`geometric_jacobian_batch` at one joint vector q (6,) rad."""
+    return geometric_jacobian_batch(g, np.asarray(q, dtype=float).reshape(1, 6), frame)[0]
+
+
+def singularity_distances(g: Geometry, Q: np.ndarray) -> np.ndarray:
+    """Distances (N, 3) of joint vectors Q (N, 6) rad to the wrist (rad), shoulder (m)
+    and elbow (rad) singularities, as defined in :class:`SingularityReport`."""
+    T = Q + np.asarray(g.theta_offset)
+    half = 0.5 * math.pi
+    out = np.empty((Q.shape[0], 3))
+    out[:, 0] = np.abs(np.remainder(T[:, 4] + half, math.pi) - half)
+    t23 = T[:, 1] + T[:, 2]
+    out[:, 1] = np.abs(g.a1 + g.a2 * np.cos(T[:, 1]) + g.a3 * np.cos(t23) + g.d4 * np.sin(t23))
+    out[:, 2] = np.abs(np.remainder(T[:, 2] - g.elbow_angle + half, math.pi) - half)
+    return out
+
+
+def singularity_report(g: Geometry, q: Sequence[float],
                        wrist_threshold: float = WRIST_THRESHOLD,
                        shoulder_threshold: float = SHOULDER_THRESHOLD,
                        elbow_threshold: float = ELBOW_THRESHOLD) -> SingularityReport:
-    """Distances to the wrist, shoulder and elbow singularities at DH angles t."""
-    wrist = abs(math.remainder(t[4], math.pi))
-    t23 = t[1] + t[2]
-    shoulder = abs(g.a1 + g.a2 * math.cos(t[1]) + g.a3 * math.cos(t23)
-                   + g.d4 * math.sin(t23))
-    elbow = abs(math.remainder(t[2] - g.elbow_angle, math.pi))
+    """Distances to the wrist, shoulder and elbow singularities at joint vector q (6,) rad."""
+    wrist, shoulder, elbow = singularity_distances(
+        g, np.asarray(q, dtype=float).reshape(1, 6))[0].tolist()
     return SingularityReport(wrist=wrist <= wrist_threshold, wrist_distance=wrist,
                              shoulder=shoulder <= shoulder_threshold,
                              shoulder_distance=shoulder,

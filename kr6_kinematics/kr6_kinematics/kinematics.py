@@ -42,8 +42,8 @@ from kr6_kinematics.ik import (BRANCHES, BatchSolver, IKBatchResult, IKResult, I
                                ScalarSolver)
 from kr6_description.poses import rotation_x
 from kr6_kinematics.jacobian import (ELBOW_THRESHOLD, SHOULDER_THRESHOLD, WRIST_THRESHOLD,
-                                     SingularityReport, geometric_jacobian,
-                                     singularity_report)
+                                     SingularityReport, geometric_jacobian_batch,
+                                     singularity_distances, singularity_report)
 from kr6_description.poses import POSE_TOLERANCE, InvalidPoseError
 
 _LINK6, _FLANGE, _TOOL = 6, 7, 8
@@ -233,13 +233,18 @@ class Kinematics:
         Joint i's column is ``[z_i x (p - p_i); z_i]``; joints after ``link`` give zero
         columns.
         """
+        return self.jacobian_batch(np.array(self._joints(q)).reshape(1, 6), link)[0]
+
+    def jacobian_batch(self, Q: np.ndarray, link: str = "tool0") -> np.ndarray:
+        """Geometric Jacobians (N, 6, 6) of :meth:`jacobian` for Q (N, 6), vectorised over N."""
         index = self._frame(link)
+        Q = self._joint_batch(Q)
         if index <= _TOOL:
-            return geometric_jacobian(self.geometry, self._theta(q), index)
-        J = geometric_jacobian(self.geometry, self._theta(q), _FLANGE)
-        p_FL = (self.forward_kinematics(q, link)[:3, 3]
-                - self.forward_kinematics(q, self.model.flange_frame)[:3, 3])
-        J[:3] += np.cross(J[3:].T, p_FL).T
+            return geometric_jacobian_batch(self.geometry, Q, index)
+        J = geometric_jacobian_batch(self.geometry, Q, _FLANGE)
+        p_FL_B = (self.forward_kinematics_batch(Q, link)[:, :3, 3]
+                  - self.forward_kinematics_batch(Q, self.model.flange_frame)[:, :3, 3])
+        J[:, :3] += np.cross(J[:, 3:], p_FL_B[:, :, None], axis=1)
         return J
 
     def manipulability(self, q: np.ndarray) -> float:
@@ -247,15 +252,19 @@ class Kinematics:
 
         Independent of the reference point; zero exactly at the singularities.
         """
-        J = geometric_jacobian(self.geometry, self._theta(q), _TOOL)
-        return float(abs(np.linalg.det(J)))
+        return float(abs(np.linalg.det(self.jacobian(q))))
 
     def singularities(self, q: np.ndarray, wrist_threshold: float = WRIST_THRESHOLD,
                       shoulder_threshold: float = SHOULDER_THRESHOLD,
                       elbow_threshold: float = ELBOW_THRESHOLD) -> SingularityReport:
         """Distances to the wrist (rad), shoulder (m) and elbow (rad) singularities at q."""
-        return singularity_report(self.geometry, self._theta(q), wrist_threshold,
+        return singularity_report(self.geometry, self._joints(q), wrist_threshold,
                                   shoulder_threshold, elbow_threshold)
+
+    def singularity_distances(self, Q: np.ndarray) -> np.ndarray:
+        """(wrist rad, shoulder m, elbow rad) distances (N, 3) of :meth:`singularities` for
+        Q (N, 6), vectorised over N."""
+        return singularity_distances(self.geometry, self._joint_batch(Q))
 
     @property
     def elbow_singular_q3(self) -> tuple[float, float]:

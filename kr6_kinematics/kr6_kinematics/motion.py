@@ -196,8 +196,6 @@ class MotionPlanner:
         self.wrist_threshold = float(wrist_threshold)
         self.shoulder_threshold = float(shoulder_threshold)
         self.elbow_threshold = float(elbow_threshold)
-        self._elbow_q3 = np.array(self.kinematics.elbow_singular_q3)
-        self._links = tuple(model.link_names)
 
     # -- public API --------------------------------------------------------------------
 
@@ -432,35 +430,17 @@ class MotionPlanner:
                    f"outside [{math.degrees(self.q_min[j]):.1f}, "
                    f"{math.degrees(self.q_max[j]):.1f}] deg")
 
-    def _jacobians(self, Q: np.ndarray) -> np.ndarray:
-        """Geometric Jacobians (N, 6, 6) of tool0 in base_link, rows [v; w]."""
-        kin = self.kinematics
-        p = kin.forward_kinematics_batch(Q)[:, :3, 3]
-        J = np.empty((len(Q), 6, 6))
-        for i, link in enumerate(self._links):
-            X = kin.forward_kinematics_batch(Q, link)
-            z = X[:, :3, 2]
-            J[:, :3, i] = np.cross(z, p - X[:, :3, 3])
-            J[:, 3:, i] = z
-        return J
-
     def _joint_rates(self, Q: np.ndarray, path: CartesianPath, s: np.ndarray) -> np.ndarray:
         """dq/ds (N, 6) = J^-1 dX/ds (rad/m)."""
-        return np.linalg.solve(self._jacobians(Q), path.twist_rates(s)[:, :, None])[:, :, 0]
+        return np.linalg.solve(self.kinematics.jacobian_batch(Q), path.twist_rates(s)[:, :, None])[:, :, 0]
 
     def _singularity(self, Q: np.ndarray) -> tuple[int, str]:
         """(first sample within a singularity threshold or N, description).
 
-        Distances as :class:`~kr6_kinematics.jacobian.SingularityReport`: q5 from a
-        multiple of pi (wrist), the wrist centre (origin of link_5, where the A4, A5 and
-        A6 axes meet) from the A1 axis (shoulder), q3 from the stretched / folded arm
-        (elbow).
+        Distances as :class:`~kr6_kinematics.jacobian.SingularityReport`
+        (:meth:`Kinematics.singularity_distances`).
         """
-        wrist = np.abs(np.remainder(Q[:, 4] + math.pi / 2, math.pi) - math.pi / 2)
-        p_W = self.kinematics.forward_kinematics_batch(Q, "link_5")[:, :3, 3]
-        shoulder = np.hypot(p_W[:, 0], p_W[:, 1])
-        elbow = np.min(np.abs(np.remainder(Q[:, 2:3] - self._elbow_q3 + math.pi / 2, math.pi)
-                              - math.pi / 2), axis=1)
+        wrist, shoulder, elbow = self.kinematics.singularity_distances(Q).T
         found = (len(Q), "")
         for name, distance, threshold, unit in (
                 ("wrist", wrist, self.wrist_threshold, "rad"),

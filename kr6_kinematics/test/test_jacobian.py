@@ -65,6 +65,50 @@ def test_jacobian_matches_pinocchio(random_q):
                                        err_msg=link)
 
 
+def test_batched_jacobians_match_pinocchio(random_q):
+    model = default_model()
+    kin = Kinematics(model, "milling_spindle")
+    pin_model = build_pinocchio_model(model, "milling_spindle")
+    data = pin_model.createData()
+    Q = np.array(list(random_q(N_CONFIGURATIONS, SEED + 1)))
+    for link in FRAMES:
+        J = kin.jacobian_batch(Q, link)
+        assert J.shape == (len(Q), 6, 6)
+        for q, J_q in zip(Q, J):
+            pin.computeJointJacobians(pin_model, data, q)
+            pin.updateFramePlacements(pin_model, data)
+            expected = pin.getFrameJacobian(pin_model, data, pin_model.getFrameId(link),
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            np.testing.assert_allclose(J_q, expected, atol=PIN_TOL, rtol=0, err_msg=link)
+
+
+def _angle(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Angles (N,) in [0, pi] between rows of u and w (N, 3)."""
+    return np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.sum(u * w, axis=1))
+
+
+def test_singularity_distances_match_the_geometry(random_q):
+    """Wrist: |q5| to a multiple of pi; shoulder: the wrist centre (link_5) from the A1
+    axis; elbow: the angle between upper arm (link_2 -> link_3) and forearm (link_3 ->
+    wrist centre) to 0 or pi; each also as the batch of the scalar report."""
+    kin = Kinematics()
+    Q = np.array(list(random_q(N_CONFIGURATIONS, SEED + 2)))
+    Q[0, 4] = 0.0
+    Q[1, 2] = kin.elbow_singular_q3[1]
+    distances = kin.singularity_distances(Q)
+    p = {link: kin.forward_kinematics_batch(Q, link)[:, :3, 3]
+         for link in ("link_2", "link_3", "link_5")}
+    elbow = _angle(p["link_3"] - p["link_2"], p["link_5"] - p["link_3"])
+    expected = np.column_stack([np.abs(np.arcsin(np.sin(Q[:, 4]))),
+                                np.hypot(p["link_5"][:, 0], p["link_5"][:, 1]),
+                                np.minimum(elbow, math.pi - elbow)])
+    np.testing.assert_allclose(distances, expected, rtol=0, atol=1e-9)
+    for q, row in zip(Q, distances):
+        report = kin.singularities(q)
+        assert (report.wrist_distance, report.shoulder_distance,
+                report.elbow_distance) == tuple(row)
+
+
 def test_base_link_jacobian_is_zero():
     kin = Kinematics()
     assert not np.any(kin.jacobian(np.zeros(6), "base_link"))

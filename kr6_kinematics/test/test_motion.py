@@ -337,14 +337,6 @@ def test_joint_rates_are_consistent_with_positions(planner: MotionPlanner,
     assert np.max(np.abs(a_fd - plan.a[1:-1])) <= 0.05 * np.max(planner.a_max)
 
 
-def test_vectorised_jacobians_match_the_core(planner: MotionPlanner,
-                                             kinematics: Kinematics) -> None:
-    rng = np.random.default_rng(8)
-    Q = np.array([random_q(rng, planner) for _ in range(50)])
-    expected = np.array([kinematics.jacobian(q) for q in Q])
-    np.testing.assert_allclose(planner._jacobians(Q), expected, rtol=0, atol=1e-12)
-
-
 def test_pure_reorientation_uses_the_equivalent_length(planner: MotionPlanner,
                                                        kinematics: Kinematics) -> None:
     X0 = kinematics.forward_kinematics(Q_HOME)
