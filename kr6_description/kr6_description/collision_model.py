@@ -30,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from kr6_description.model import RobotModel, Tool, default_model
-from kr6_description.urdf import generate_urdf
+from kr6_description.model import PerModelCache, RobotModel, Tool, default_model
+from kr6_description.pinocchio_model import build_pinocchio_model
+from kr6_description.urdf import robot_urdf
 
 #: A pair is "Never" only if proven at least this far apart (m) everywhere.
 NEVER_CLEARANCE = 1e-4
@@ -157,9 +158,9 @@ class _PairProof:
         return True
 
 
-def _build(model: RobotModel, tool: str | Tool | None) -> CollisionModel:
-    urdf = generate_urdf(model, tool)
-    pin_model = pin.buildModelFromXML(urdf)
+def _build(model: RobotModel, tool: Tool) -> CollisionModel:
+    urdf = robot_urdf(model, tool)
+    pin_model = build_pinocchio_model(model, tool)
     geometry = pin.buildGeomFromUrdfString(pin_model, urdf, pin.COLLISION)
     link_of = [pin_model.frames[o.parentFrame].name for o in geometry.geometryObjects]
     links = tuple(dict.fromkeys(link_of))
@@ -182,7 +183,7 @@ def _build(model: RobotModel, tool: str | Tool | None) -> CollisionModel:
                           disabled=tuple(disabled))
 
 
-_CACHE: dict[tuple, tuple[RobotModel, CollisionModel]] = {}
+_COLLISION_MODELS: PerModelCache[CollisionModel] = PerModelCache(_build)
 
 
 def collision_model(model: RobotModel | None = None, tool: str | Tool | None = None
@@ -192,10 +193,4 @@ def collision_model(model: RobotModel | None = None, tool: str | Tool | None = N
     The pair analysis takes a few tenths of a second; its result is kept per model
     object and tool for the life of the process (models are immutable).
     """
-    model = default_model() if model is None else model
-    tool_obj = tool if isinstance(tool, Tool) else model.tool(tool)
-    key = (id(model), tool_obj.name, tool_obj.X_FT.tobytes())
-    cached = _CACHE.get(key)
-    if cached is None or cached[0] is not model:
-        cached = _CACHE[key] = (model, _build(model, tool_obj))
-    return cached[1]
+    return _COLLISION_MODELS.get(default_model() if model is None else model, tool)

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Generic, Mapping, TypeVar
 
 import numpy as np
 import yaml
@@ -295,3 +295,29 @@ def default_model() -> RobotModel:
     if _DEFAULT_MODEL is None:
         _DEFAULT_MODEL = load_model()
     return _DEFAULT_MODEL
+
+
+_Value = TypeVar("_Value")
+
+
+class PerModelCache(Generic[_Value]):
+    """Values derived from a (:class:`RobotModel`, :class:`Tool`) pair, computed once per
+    process (models and tools are immutable, so a value never goes stale).
+
+    ``build(model, tool)`` makes the value; :meth:`get` takes the tool as a name, a Tool
+    or None (the model's default) and keys by the model object and the tool's name and
+    pose (a model holds at most a few tools, and a process a few models).
+    """
+
+    def __init__(self, build: Callable[[RobotModel, Tool], _Value]) -> None:
+        self._build = build
+        self._values: dict[tuple, tuple[RobotModel, _Value]] = {}
+
+    def get(self, model: RobotModel, tool: str | Tool | None = None) -> _Value:
+        """The value of ``model`` with ``tool``, built on first use."""
+        tool_obj = tool if isinstance(tool, Tool) else model.tool(tool)
+        key = (id(model), tool_obj.name, tool_obj.X_FT.tobytes())
+        cached = self._values.get(key)
+        if cached is None or cached[0] is not model:
+            cached = self._values[key] = (model, self._build(model, tool_obj))
+        return cached[1]

@@ -17,7 +17,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from kr6_description.model import RobotModel, Tool
+from kr6_description.model import PerModelCache, RobotModel, Tool
 from kr6_description.poses import rotation_x, rotation_z, rpy_from_rotation
 
 #: Radii (m) of the link envelopes: an approximation of the KR 6-2's outline sized to its
@@ -216,3 +216,11 @@ def generate_urdf(model: RobotModel, tool: str | Tool | None = None) -> str:
               '  <material name="kuka_black"><color rgba="0.1 0.1 0.1 1.0"/></material>\n'
               '  <material name="tool_grey"><color rgba="0.6 0.6 0.6 1.0"/></material>')
     return "\n".join([header, *links, *joints, "</robot>", ""])
+
+
+_URDF: PerModelCache[str] = PerModelCache(generate_urdf)
+
+
+def robot_urdf(model: RobotModel, tool: str | Tool | None = None) -> str:
+    """:func:`generate_urdf` of ``model`` and ``tool``, generated once per process."""
+    return _URDF.get(model, tool)

@@ -73,6 +73,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_description.model import default_model
 from kr6_description.ros.node_main import node_sleep, run_node
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, duration_to_seconds,
@@ -248,7 +249,7 @@ class SimRobot(Node):
             "constraints.goal_time": (0.0, desc(
                 "Time tolerance for reaching the goal after its last point (s; 0: wait)")),
         }
-        for joint in Dynamics().model.joint_names:
+        for joint in default_model().joint_names:
             specs[f"constraints.{joint}.trajectory"] = (0.0, desc(
                 f"Path position tolerance of {joint} (rad; 0: not checked)"))
             specs[f"constraints.{joint}.goal"] = (0.0, desc(
