@@ -14,7 +14,9 @@ environment exerts on the tool at the tool0 origin, expressed in base_link axes,
 ``J_T`` the LOCAL_WORLD_ALIGNED Jacobian of tool0 (linear rows first).
 
 :mod:`kr6_dynamics.rne` and :mod:`kr6_dynamics.lagrange` compute the same torques from
-the thesis's formulations; this module is the fast path the nodes use.
+the thesis's formulations; this module is the fast path the nodes use. The types they
+share (friction law, argument checks, errors, integrator) live in
+:mod:`kr6_dynamics.common`, which does not import Pinocchio.
 """
 
 from __future__ import annotations
@@ -28,77 +30,22 @@ import pinocchio as pin
 
 from kr6_description.model import N_JOINTS, RobotModel, Tool, default_model
 from kr6_description.pinocchio_model import build_pinocchio_model
+from kr6_dynamics.common import (INTEGRATION_METHODS, FixedStepIntegrator, FrictionModel,
+                                 InvalidDynamicsInputError, SimulationDivergedError,
+                                 as_vector, shaped_vector)
+
+__all__ = ["INTEGRATION_METHODS", "Dynamics", "FixedStepIntegrator", "FrictionModel",
+           "InvalidDynamicsInputError", "InverseDynamicsResult", "SimulationDivergedError",
+           "SimulationResult", "TorqueInput", "as_vector"]
 
 #: Torque input of :meth:`Dynamics.simulate`: a constant vector or ``(t, q, v) -> tau``.
 TorqueInput = Union[np.ndarray, Callable[[float, np.ndarray, np.ndarray], np.ndarray]]
-
-INTEGRATION_METHODS = ("rk4", "semi_implicit_euler")
-
-
-class InvalidDynamicsInputError(ValueError):
-    """An argument of a dynamics call is malformed; the message names the argument."""
-
-
-class SimulationDivergedError(RuntimeError):
-    """An integration step produced a non-finite state (step too large for the torques)."""
-
-
-def _shaped(x: object, name: str, size: int = N_JOINTS) -> np.ndarray:
-    """``x`` as a float array of shape (size,); finiteness is left to the caller."""
-    try:
-        array = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidDynamicsInputError(f"{name}: not a numeric vector") from None
-    if array.shape != (size,):
-        raise InvalidDynamicsInputError(
-            f"{name}: expected {size} values, got shape {array.shape}")
-    return array
-
-
-def as_vector(x: object, name: str, size: int = N_JOINTS) -> np.ndarray:
-    """``x`` as a finite float array of shape (size,); else InvalidDynamicsInputError."""
-    array = _shaped(x, name, size)
-    if not np.isfinite(array).all():
-        raise InvalidDynamicsInputError(f"{name}: contains NaN or infinity")
-    return array
-
 
 def _name_non_finite(**arrays: np.ndarray | None) -> None:
     """Raise naming the first argument that holds a NaN or infinity (if any does)."""
     for name, array in arrays.items():
         if array is not None and not np.isfinite(array).all():
             raise InvalidDynamicsInputError(f"{name}: contains NaN or infinity")
-
-
-@dataclass(frozen=True)
-class FrictionModel:
-    """Joint friction of the toolbox: ``tau_f = G B v + |G| Fc sign(v)`` (N*m).
-
-    ``B`` (N*m*s/rad) and ``Fc`` (N*m) are the motor-side coefficients of the parameter
-    file, ``G`` the gear ratio; ``sign(0) = 0``, so a joint at rest has no friction.
-    The torque is what the drive must supply on top of the rigid-body torque.
-    """
-
-    viscous: np.ndarray
-    coulomb: np.ndarray
-
-    @classmethod
-    def from_model(cls, model: RobotModel) -> FrictionModel:
-        """Joint-side coefficients ``G B`` and ``|G| Fc`` of ``model``."""
-        viscous = model.gear_ratio * model.viscous_friction
-        coulomb = np.abs(model.gear_ratio) * model.coulomb_friction
-        viscous.setflags(write=False)
-        coulomb.setflags(write=False)
-        return cls(viscous=viscous, coulomb=coulomb)
-
-    @property
-    def is_zero(self) -> bool:
-        """True when every coefficient is zero (the shipped parameter file)."""
-        return not (self.viscous.any() or self.coulomb.any())
-
-    def torques(self, v: np.ndarray) -> np.ndarray:
-        """Friction torques (6,) at joint velocities ``v`` (6,) rad/s."""
-        return self.viscous * v + self.coulomb * np.sign(v)
 
 
 @dataclass(frozen=True)
@@ -172,82 +119,6 @@ class _Variant:
         self.is_default_gravity = wanted == tuple(self.default_gravity)
 
 
-class FixedStepIntegrator:
-    """One fixed step of ``q' = v, v' = f(q, v)`` on the state ``x = [q; v]``, in place.
-
-    ``rk4``: classical 4th-order Runge-Kutta. ``semi_implicit_euler`` (symplectic Euler):
-    ``v1 = v0 + h f(q0, v0)``, ``q1 = q0 + h v1``. Stage buffers are preallocated; ``f``
-    gets read-only use of views of the state and returns a new (size,) array.
-
-    Hot path: :meth:`bind` resolves every view once and returns ``step(h)`` for one state
-    array and one ``f``; RK4 stage i lives in one row ``[q_i; v_i; a_i]`` (3 * size,) so
-    that its state ``[q_i; v_i]`` and its derivative ``k_i = [v_i; a_i]`` are both
-    contiguous views (no copying between stages).
-    """
-
-    def __init__(self, method: str = "rk4", size: int = N_JOINTS) -> None:
-        if method not in INTEGRATION_METHODS:
-            raise InvalidDynamicsInputError(
-                f"method: '{method}' is not one of {', '.join(INTEGRATION_METHODS)}")
-        self.method = method
-        self._n = size
-        self._rows = np.empty((4, 3 * size))
-        self._tmp = np.empty(size)
-        self._bound: tuple[np.ndarray, Callable, Callable[[float], None]] | None = None
-
-    def step(self, x: np.ndarray, f: Callable[[np.ndarray, np.ndarray], np.ndarray],
-             h: float) -> None:
-        """Advance ``x = [q; v]`` (2 * size,) by ``h`` seconds, in place."""
-        bound = self._bound
-        if bound is None or bound[0] is not x or bound[1] is not f:
-            bound = self._bound = (x, f, self.bind(x, f))
-        bound[2](h)
-
-    def bind(self, x: np.ndarray, f: Callable[[np.ndarray, np.ndarray], np.ndarray]
-             ) -> Callable[[float], None]:
-        """``step(h)``: :meth:`step` of this ``x`` under this ``f``, views resolved once.
-
-        Shares the stage buffers of this instance: use one bound function at a time.
-        """
-        n = self._n
-        xq, xv, tmp = x[:n], x[n:], self._tmp
-        add, multiply = np.add, np.multiply
-        if self.method == "semi_implicit_euler":
-            def semi_implicit_euler(h: float) -> None:
-                multiply(f(xq, xv), h, out=tmp)
-                add(xv, tmp, out=xv)
-                multiply(xv, h, out=tmp)
-                add(xq, tmp, out=xq)
-            return semi_implicit_euler
-        rows = self._rows
-        v1, a1 = rows[0, n:2 * n], rows[0, 2 * n:]
-        s2, s3, s4 = (row[:2 * n] for row in rows[1:])
-        (q2, v2, a2), (q3, v3, a3), (q4, v4, a4) = (
-            (row[:n], row[n:2 * n], row[2 * n:]) for row in rows[1:])
-        k1, k2, k3, k4 = (row[n:] for row in rows)
-        copyto = np.copyto
-
-        def rk4(h: float) -> None:
-            copyto(v1, xv)
-            copyto(a1, f(xq, xv))
-            multiply(k1, 0.5 * h, out=s2)
-            add(s2, x, out=s2)
-            copyto(a2, f(q2, v2))
-            multiply(k2, 0.5 * h, out=s3)
-            add(s3, x, out=s3)
-            copyto(a3, f(q3, v3))
-            multiply(k3, h, out=s4)
-            add(s4, x, out=s4)
-            copyto(a4, f(q4, v4))
-            add(k2, k3, out=k2)
-            multiply(k2, 2.0, out=k2)
-            add(k2, k1, out=k2)
-            add(k2, k4, out=k2)
-            multiply(k2, h / 6.0, out=k2)
-            add(x, k2, out=x)
-        return rk4
-
-
 class Dynamics:
     """Equations of motion of the KR 6-2 (module docstring) on Pinocchio.
 
@@ -313,9 +184,9 @@ class Dynamics:
         ``tau = M a + C v + g + tau_f - J_T^T w_T`` (RNEA; module docstring). A NaN or
         infinity in an input shows in the result, which is checked once.
         """
-        q = _shaped(q, "q")
-        v = _shaped(v, "v")
-        a = _shaped(a, "a")
+        q = shaped_vector(q, "q")
+        v = shaped_vector(v, "v")
+        a = shaped_vector(a, "a")
         variant = self._variant(rotor_inertia, gravity)
         tau = pin.rnea(variant.model, variant.data, q, v, a)
         if friction and self._friction_on:
@@ -392,9 +263,9 @@ class Dynamics:
         Solves the module's equation of motion for ``a``:
         ``M a = tau - C v - g - tau_f + J_T^T w_T``.
         """
-        q = _shaped(q, "q")
-        v = _shaped(v, "v")
-        tau = _shaped(tau, "tau")
+        q = shaped_vector(q, "q")
+        v = shaped_vector(v, "v")
+        tau = shaped_vector(tau, "tau")
         variant = self._variant(rotor_inertia, gravity)
         if friction and self._friction_on:
             tau = tau - self.friction.torques(v)

@@ -27,7 +27,7 @@ import numpy as np
 
 from kr6_description.dh import dh_transforms
 from kr6_description.model import N_JOINTS, RobotModel, Tool
-from kr6_dynamics.dynamics import FrictionModel, as_vector
+from kr6_dynamics.common import FrictionModel, as_vector
 
 #: Derivative operator of a revolute joint about z: d(Rz(q))/dq = Q Rz(q).
 Q_REVOLUTE = np.array([[0.0, -1.0, 0.0, 0.0],

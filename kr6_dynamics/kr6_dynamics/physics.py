@@ -42,9 +42,8 @@ import pinocchio as pin
 
 from kr6_description.model import N_JOINTS, RobotModel, Tool, default_model
 from kr6_description.pinocchio_model import build_pinocchio_model
-from kr6_dynamics.dynamics import (FixedStepIntegrator, FrictionModel,
-                                   InvalidDynamicsInputError, SimulationDivergedError,
-                                   as_vector)
+from kr6_dynamics.common import (FixedStepIntegrator, FrictionModel, InvalidDynamicsInputError,
+                                 SimulationDivergedError, as_vector)
 
 #: The drives limit speed, as a servo drive's speed limiter does: from this multiple of
 #: v_max on they cannot accelerate the joint further, and they brake harder the faster it

@@ -30,7 +30,7 @@ import numpy as np
 
 from kr6_description.dh import dh_transforms
 from kr6_description.model import N_JOINTS, RobotModel, Tool
-from kr6_dynamics.dynamics import FrictionModel, as_vector
+from kr6_dynamics.common import FrictionModel, as_vector
 
 _Z = np.array([0.0, 0.0, 1.0])
 

@@ -10,7 +10,8 @@ import pinocchio as pin
 import pytest
 
 from kr6_description import default_model
-from kr6_dynamics.dynamics import Dynamics, FrictionModel, InvalidDynamicsInputError
+from kr6_dynamics.common import FrictionModel, InvalidDynamicsInputError
+from kr6_dynamics.dynamics import Dynamics
 
 SEED = 20261214
 SAMPLES = 200

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from kr6_description import RobotModel, default_model
@@ -19,6 +22,8 @@ SAMPLES = 1000
 TORQUE_TOL = 1e-9           # N*m, between formulations
 MASS_MATRIX_TOL = 1e-10     # kg*m^2
 JACOBIAN_TOL = 1e-12        # m/rad and rad/rad
+INTEGRAL_TOL = 1e-12        # kg*m^2 per kg of the body, rounding of the sums
+POINTS = 200                # point masses of a test body
 PRINTED_DECIMALS_TOL = 0.5e-4   # N*m, the thesis prints 4 decimals
 #: Thesis §4.13 / §5.3.2 (ARTE inversedynamic, gravity argument [0, 0, +9.81]).
 THESIS_Q1 = np.zeros(6)
@@ -130,22 +135,31 @@ def test_lagrange_terms_match_pinocchio_split():
                                    rtol=0, atol=JACOBIAN_TOL)
 
 
-def test_pseudo_inertia_matches_thesis_form():
-    rng = np.random.default_rng(SEED)
-    A = rng.normal(size=(3, 3))
-    inertia_com = A @ A.T
-    com = rng.normal(size=3)
-    mass = 3.0
-    J = pseudo_inertia(mass, com, inertia_com)
-    I_o = inertia_com + mass * (com @ com * np.eye(3) - np.outer(com, com))
-    ixx, iyy, izz = np.diag(I_o)
-    assert J[0, 0] == pytest.approx((-ixx + iyy + izz) / 2)
-    assert J[1, 1] == pytest.approx((ixx - iyy + izz) / 2)
-    assert J[2, 2] == pytest.approx((ixx + iyy - izz) / 2)
-    assert J[0, 1] == pytest.approx(-I_o[0, 1])
-    np.testing.assert_allclose(J[:3, 3], mass * com)
-    assert J[3, 3] == mass
-    np.testing.assert_array_equal(J, J.T)
+def _point_body(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Point masses m_k (K,) kg at r_k (K, 3) m in the link frame: a body to integrate."""
+    rng = np.random.default_rng(seed)
+    r = rng.normal(loc=rng.normal(scale=0.2, size=3), scale=0.1, size=(POINTS, 3))
+    return rng.uniform(0.1, 1.0, POINTS), r
+
+
+def test_pseudo_inertia_equals_the_integral_over_the_body():
+    """J = sum m_k [r_k; 1][r_k; 1]^T (thesis eq. 3.52 as the integral it is), with the
+    mass, centre of mass and tensor about it computed from the same points; the tensor
+    about the origin also against Pinocchio's spatial inertia."""
+    for seed in range(SEED, SEED + 5):
+        m, r = _point_body(seed)
+        mass = float(m.sum())
+        com = m @ r / mass
+        rho = r - com
+        inertia_com = np.einsum("k,kij->ij", m, np.einsum("ka,ka->k", rho, rho)[:, None, None]
+                                * np.eye(3) - rho[:, :, None] * rho[:, None, :])
+        r_h = np.column_stack([r, np.ones(POINTS)])
+        expected = np.einsum("k,ki,kj->ij", m, r_h, r_h)
+        J = pseudo_inertia(mass, com, inertia_com)
+        np.testing.assert_allclose(J, expected, rtol=0, atol=INTEGRAL_TOL * mass)
+        I_o = pin.Inertia(mass, com, inertia_com).matrix()[3:, 3:]
+        np.testing.assert_allclose(J[:3, :3], 0.5 * np.trace(I_o) * np.eye(3) - I_o,
+                                   rtol=0, atol=INTEGRAL_TOL * mass)
 
 
 @pytest.mark.parametrize("q, expected", [(THESIS_Q1, THESIS_TAU_Q1),
@@ -163,3 +177,11 @@ def test_thesis_static_torques_by_all_formulations(q: np.ndarray, expected: np.n
         ]
         for tau in results:
             np.testing.assert_allclose(tau, sign * expected, rtol=0, atol=PRINTED_DECIMALS_TOL)
+
+
+def test_reference_formulations_do_not_import_pinocchio():
+    """rne and lagrange check the Pinocchio path, so they must not be built on it."""
+    code = ("import sys, kr6_dynamics.rne, kr6_dynamics.lagrange; "
+            "assert 'pinocchio' not in sys.modules, 'pinocchio imported'; "
+            "assert 'kr6_dynamics.dynamics' not in sys.modules, 'dynamics imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

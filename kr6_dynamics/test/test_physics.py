@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from kr6_description import default_model
-from kr6_dynamics.dynamics import Dynamics, FixedStepIntegrator, InvalidDynamicsInputError
+from kr6_dynamics.common import FixedStepIntegrator, InvalidDynamicsInputError
+from kr6_dynamics.dynamics import Dynamics
 from kr6_dynamics.physics import (END_STOP_MARGIN, PhysicsStepper, SimulationDivergedError,
                                   end_stop_gains)
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kr6_dynamics.dynamics import Dynamics, FixedStepIntegrator, InvalidDynamicsInputError
+from kr6_dynamics.common import FixedStepIntegrator, InvalidDynamicsInputError
+from kr6_dynamics.dynamics import Dynamics
 
 DT = 1e-3                   # s, the 1 kHz of the simulated robot
 ENERGY_REL_TOL = 1e-4       # of the largest kinetic energy reached
