@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 #: Component order of every quaternion in kr6.
 QUATERNION_ORDER = "xyzw"
@@ -103,68 +104,44 @@ def check_unit_quaternion(quat_xyzw: np.ndarray,
 
 def rotation_from_quaternion(quat_xyzw: np.ndarray,
                              tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
-    """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4)."""
+    """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4) (scipy ``Rotation``)."""
     quat = check_unit_quaternion(quat_xyzw, tol)
-    if quat.ndim == 1:
-        return np.array(_rotation_scalar(*quat.tolist()))
-    x, y, z, w = np.moveaxis(quat, -1, 0)
-    R = np.empty(x.shape + (3, 3))
-    R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[..., 0, 1] = 2.0 * (x * y - z * w)
-    R[..., 0, 2] = 2.0 * (x * z + y * w)
-    R[..., 1, 0] = 2.0 * (x * y + z * w)
-    R[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[..., 1, 2] = 2.0 * (y * z - x * w)
-    R[..., 2, 0] = 2.0 * (x * z - y * w)
-    R[..., 2, 1] = 2.0 * (y * z + x * w)
-    R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return R
+    return Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(quat.shape[:-1] + (3, 3))
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit xyzw quaternion(s) (..., 4) with ``w >= 0`` of rotation matrices (..., 3, 3).
 
-    Shepperd's method: the largest of ``4w^2, 4x^2, 4y^2, 4z^2`` is taken from the
-    diagonal, the other components from the off-diagonal sums, so it is accurate
-    everywhere (also at 180 degrees).
+    scipy ``Rotation.from_matrix`` (accurate everywhere, also at 180 degrees).
 
     >>> quaternion_from_rotation(np.diag([1.0, -1.0, -1.0]))
     array([1., 0., 0., 0.])
     """
     R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
-    if R.ndim == 2:
-        return np.array(_quaternion_scalar(R.tolist()))
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], \
-        R[..., 1, 0] - R[..., 0, 1]
-    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], \
-        R[..., 1, 2] + R[..., 2, 1]
-    squares = np.stack([1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
-                        1.0 - m00 - m11 + m22, 1.0 + m00 + m11 + m22], axis=-1)
-    pick = np.argmax(squares, axis=-1)
-    big = 0.5 * np.sqrt(np.maximum(np.take_along_axis(squares, pick[..., None], -1)[..., 0],
-                                   0.0))
-    quarter = 0.25 / big
-    candidates = np.stack([
-        np.stack([big, s01 * quarter, s02 * quarter, d21 * quarter], axis=-1),
-        np.stack([s01 * quarter, big, s12 * quarter, d02 * quarter], axis=-1),
-        np.stack([s02 * quarter, s12 * quarter, big, d10 * quarter], axis=-1),
-        np.stack([d21 * quarter, d02 * quarter, d10 * quarter, big], axis=-1),
-    ], axis=-2)
-    quat = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :]
-    quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
-    return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=False)
+    quat = np.where(quat[:, 3:4] < 0.0, -quat, quat)
+    return quat.reshape(R.shape[:-2] + (4,))
 
 
 def _rotation_scalar(x: float, y: float, z: float, w: float) -> list[list[float]]:
-    """Rotation of one unit xyzw quaternion as Python floats (the single-pose fast path)."""
+    """Rotation of one unit xyzw quaternion as Python floats (the single-pose fast path).
+
+    Kept by hand for the message conversions of single poses (:func:`pose_from_floats`):
+    ``bench/bench_poses.py`` measures it against scipy ``Rotation`` for one pose.
+    """
     return [[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
             [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
             [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]]
 
 
 def _quaternion_scalar(R: list[list[float]]) -> tuple[float, float, float, float]:
-    """Shepperd's method on one rotation as Python floats (the single-pose fast path)."""
+    """Shepperd's method on one rotation as Python floats (the single-pose fast path).
+
+    The largest of ``4w^2, 4x^2, 4y^2, 4z^2`` is taken from the diagonal, the others from
+    the off-diagonal sums (accurate also at 180 degrees). Kept by hand for the message
+    conversions of single poses (:func:`position_quaternion_floats`):
+    ``bench/bench_poses.py`` measures it against scipy ``Rotation`` for one pose.
+    """
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R
     squares = (1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22,
                1.0 + m00 + m11 + m22)
@@ -259,26 +236,16 @@ def rotation_z(angle: float) -> np.ndarray:
 def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (thesis eq. 3.18) of (..., 3) arrays (roll, pitch, yaw).
 
+    scipy's extrinsic ``"xyz"`` Euler angles.
+
     >>> np.round(rotation_from_rpy([0.0, 0.0, np.pi / 2]), 12) + 0.0
     array([[ 0., -1.,  0.],
            [ 1.,  0.,  0.],
            [ 0.,  0.,  1.]])
     """
     rpy = _as_array(rpy, (3,), "rpy", InvalidPoseError)
-    cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
-    cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
-    cy, sy = np.cos(rpy[..., 2]), np.sin(rpy[..., 2])
-    R = np.empty(rpy.shape[:-1] + (3, 3))
-    R[..., 0, 0] = cy * cp
-    R[..., 0, 1] = cy * sp * sr - sy * cr
-    R[..., 0, 2] = cy * sp * cr + sy * sr
-    R[..., 1, 0] = sy * cp
-    R[..., 1, 1] = sy * sp * sr + cy * cr
-    R[..., 1, 2] = sy * sp * cr - cy * sr
-    R[..., 2, 0] = -sp
-    R[..., 2, 1] = cp * sr
-    R[..., 2, 2] = cp * cr
-    return R
+    R = Rotation.from_euler("xyz", rpy.reshape(-1, 3)).as_matrix()
+    return R.reshape(rpy.shape[:-1] + (3, 3))
 
 
 def rpy_from_rotation(R: np.ndarray,
@@ -288,7 +255,8 @@ def rpy_from_rotation(R: np.ndarray,
     ``yaw = atan2(r10, r00)``, ``pitch = atan2(-r20, sqrt(r00^2 + r10^2))`` in
     [-pi/2, pi/2], ``roll = atan2(r21, r22)``. In gimbal lock (``|cos(pitch)| <=
     gimbal_tol``) only yaw -/+ roll is defined: roll is set to 0 and the whole rotation
-    about z goes into ``yaw = atan2(-r01, r11)``.
+    about z goes into ``yaw = atan2(-r01, r11)``. (Written out rather than scipy's
+    ``as_euler``, which warns in gimbal lock and applies its own, wider threshold there.)
     """
     R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
     cos_pitch = np.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2)

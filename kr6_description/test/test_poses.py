@@ -163,15 +163,23 @@ def test_docstring_examples():
     assert tried >= 3 and failures == 0
 
 
-def test_single_pose_fast_paths_equal_the_batched_ones():
+def test_single_pose_float_paths_equal_scipy():
+    """The hand-written float paths of single poses (kept for speed, bench/bench_poses.py)
+    give scipy's rotations and quaternions (w >= 0), also at the half turns."""
     rng = np.random.default_rng(SEED + 1)
     quats = rng.normal(size=(500, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     quats[:4] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
-    R_batch = poses.rotation_from_quaternion(quats)
-    q_batch = poses.quaternion_from_rotation(R_batch)
+    p = rng.uniform(-1.0, 1.0, size=(len(quats), 3))
+    R_scipy = Rotation.from_quat(quats).as_matrix()
+    q_scipy = Rotation.from_quat(quats).as_quat(canonical=True)
     for k in range(len(quats)):
-        np.testing.assert_allclose(poses.rotation_from_quaternion(quats[k]), R_batch[k],
-                                   atol=1e-15)
-        np.testing.assert_allclose(poses.quaternion_from_rotation(R_batch[k]), q_batch[k],
-                                   atol=1e-15)
+        X = poses.pose_from_floats(*p[k], *quats[k])
+        np.testing.assert_allclose(X[:3, :3], R_scipy[k], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(X[:3, 3], p[k])
+        values = poses.position_quaternion_floats(X)
+        assert values[:3] == tuple(p[k])
+        quat = np.array(values[3:])
+        if quat[3] == 0.0:      # half turn: either sign of the axis is the same rotation
+            quat *= np.sign(quat @ q_scipy[k])
+        np.testing.assert_allclose(quat, q_scipy[k], rtol=0, atol=1e-15)

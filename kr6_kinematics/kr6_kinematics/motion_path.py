@@ -8,7 +8,8 @@ tool0 T in base_link B. Position and orientation share the normalised parameter
   arc through start, via and end at the constant angular rate ``sigma * angle`` (CIRC);
 * orientation: quaternion slerp from start to end, written with rotation matrices as
   ``R_BT(sigma) = R0 Exp(sigma theta k)`` where ``theta k`` is the rotation vector of
-  ``R0^T R1`` taken from its quaternion with ``w >= 0`` (the shorter way round).
+  ``R0^T R1`` with ``theta`` in [0, pi] (the shorter way round); ``Exp`` and the rotation
+  vector are scipy ``Rotation.from_rotvec`` / ``as_rotvec``.
 
 ``length = max(arc length, rho * theta)``: ``s`` is the arc length of tool0 unless the
 reorientation dominates; then (and for a pure reorientation) it is the *equivalent
@@ -22,8 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from kr6_description.poses import quaternion_from_rotation
+from scipy.spatial.transform import Rotation
 
 #: Shorter paths, circle radii, via-point distances and rotations are "zero" (m, rad).
 GEOMETRY_TOLERANCE = 1e-9
@@ -33,23 +33,6 @@ COLLINEAR_TOLERANCE = 1e-6
 
 class PathError(ValueError):
     """The path geometry is degenerate (e.g. CIRC with collinear points)."""
-
-
-def _rotation_vector(R: np.ndarray) -> np.ndarray:
-    """Rotation vector ``theta k`` (rad) of a rotation matrix, via its unit quaternion."""
-    x, y, z, w = quaternion_from_rotation(R)
-    norm = math.sqrt(x * x + y * y + z * z)
-    if norm < 1e-15:
-        return np.zeros(3)
-    return (2.0 * math.atan2(norm, w) / norm) * np.array([x, y, z])
-
-
-def _exp_rotations(k: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rodrigues ``Exp(angle k)`` for a unit axis k (3,) and angles (N,): (N, 3, 3)."""
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    s = np.sin(angles)[:, None, None]
-    c = (1.0 - np.cos(angles))[:, None, None]
-    return np.eye(3) + s * K + c * (K @ K)
 
 
 @dataclass(frozen=True)
@@ -121,7 +104,7 @@ class CartesianPath:
     @staticmethod
     def _slerp_axis(X_start: np.ndarray, X_end: np.ndarray) -> tuple[float, np.ndarray]:
         R0 = X_start[:3, :3]
-        vec = _rotation_vector(R0.T @ X_end[:3, :3])
+        vec = Rotation.from_matrix(R0.T @ X_end[:3, :3]).as_rotvec()
         theta = float(np.linalg.norm(vec))
         if theta < GEOMETRY_TOLERANCE:
             return 0.0, np.array([0.0, 0.0, 1.0])
@@ -149,7 +132,8 @@ class CartesianPath:
         X = np.zeros((sigma.size, 4, 4))
         R0 = self.X_start[:3, :3]
         axis_T = R0.T @ self.axis_B
-        X[:, :3, :3] = R0 @ _exp_rotations(axis_T, sigma * self.rotation_angle)
+        X[:, :3, :3] = R0 @ Rotation.from_rotvec(
+            (sigma * self.rotation_angle)[:, None] * axis_T).as_matrix()
         X[:, :3, 3] = self.positions(s)
         X[:, 3, 3] = 1.0
         return X
