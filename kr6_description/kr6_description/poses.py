@@ -268,28 +268,6 @@ def rpy_from_rotation(R: np.ndarray,
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def pose_from_position_rpy(p: np.ndarray, rpy: np.ndarray) -> np.ndarray:
-    """Homogeneous pose(s) (..., 4, 4) from position(s) (..., 3) in m and (roll, pitch, yaw)."""
-    return _assemble(_as_array(p, (3,), "position", InvalidPoseError), rotation_from_rpy(rpy))
-
-
-def position_rpy_from_pose(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(position (..., 3) in m, (roll, pitch, yaw) (..., 3) in rad) of pose(s) X."""
-    X = _as_array(X, (4, 4), "pose", InvalidPoseError)
-    return X[..., :3, 3].copy(), rpy_from_rotation(X[..., :3, :3])
-
-
-def invert_pose(X_AB: np.ndarray) -> np.ndarray:
-    """``X_BA = X_AB^-1`` for rigid poses (..., 4, 4): ``[R^T, -R^T p]``."""
-    X_AB = _as_array(X_AB, (4, 4), "pose", InvalidPoseError)
-    R_BA = np.swapaxes(X_AB[..., :3, :3], -1, -2)
-    X_BA = np.zeros_like(X_AB)
-    X_BA[..., :3, :3] = R_BA
-    X_BA[..., :3, 3] = -np.einsum("...ij,...j->...i", R_BA, X_AB[..., :3, 3])
-    X_BA[..., 3, 3] = 1.0
-    return X_BA
-
-
 def rotation_angle(R_1: np.ndarray, R_2: np.ndarray) -> float | np.ndarray:
     """Angle (rad, in [0, pi]) of the rotation ``R_1^T R_2`` between two orientations.
 

@@ -102,13 +102,6 @@ def test_rpy_gimbal_lock_puts_everything_in_yaw(pitch):
     assert yaw == pytest.approx(expected_yaw, abs=1e-8)
 
 
-def test_pose_rpy_round_trip():
-    X = poses.pose_from_position_rpy([0.1, -0.2, 0.3], [0.3, -0.2, 1.0])
-    p, rpy = poses.position_rpy_from_pose(X)
-    np.testing.assert_allclose(p, [0.1, -0.2, 0.3], atol=ROUND_TRIP_TOL)
-    np.testing.assert_allclose(rpy, [0.3, -0.2, 1.0], atol=ROUND_TRIP_TOL)
-
-
 def test_rotation_angle_small_and_large():
     rng = np.random.default_rng(SEED)
     R = _random_rotations(rng, N_SAMPLES)
@@ -124,10 +117,10 @@ def test_rotation_angle_small_and_large():
     np.testing.assert_allclose(poses.rotation_angle(R, R @ deltas), angles, atol=1e-9)
 
 
-def test_pose_error_and_inverse():
-    X_AB = poses.pose_from_position_rpy([0.5, 0.2, -0.1], [0.2, 0.3, 0.4])
-    X_BA = poses.invert_pose(X_AB)
-    np.testing.assert_allclose(X_AB @ X_BA, np.eye(4), atol=ROUND_TRIP_TOL)
+def test_pose_error():
+    X_AB = np.eye(4)
+    X_AB[:3, :3] = poses.rotation_from_rpy([0.2, 0.3, 0.4])
+    X_AB[:3, 3] = [0.5, 0.2, -0.1]
     X_moved = X_AB.copy()
     X_moved[:3, 3] += [0.0, 0.3, 0.4]
     error = poses.pose_error(X_AB, X_moved)

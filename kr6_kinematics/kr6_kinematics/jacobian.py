@@ -81,11 +81,6 @@ def geometric_jacobian_batch(g: Geometry, Q: np.ndarray, frame: int) -> np.ndarr
     return J
 
 
-def geometric_jacobian(g: Geometry, q: Sequence[float], frame: int) -> np.ndarray:
-    """6x6 Jacobian of :func:`geometric_jacobian_batch` at one joint vector q (6,) rad."""
-    return geometric_jacobian_batch(g, np.asarray(q, dtype=float).reshape(1, 6), frame)[0]
-
-
 def singularity_distances(g: Geometry, Q: np.ndarray) -> np.ndarray:
     """Distances (N, 3) of joint vectors Q (N, 6) rad to the wrist (rad), shoulder (m)
     and elbow (rad) singularities, as defined in :class:`SingularityReport`."""

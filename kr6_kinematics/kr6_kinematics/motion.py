@@ -53,7 +53,7 @@ from kr6_kinematics.motion_profile import (ProfileError, calculate, make_input,
 from kr6_kinematics.motion_types import (DEFAULT_DT, ERROR_CODES, MotionPlan,
                                          MotionPlanningError, MotionSegment, PlannedSegment,
                                          SegmentType, deviation_from_paths, path_deviation)
-from kr6_description.poses import InvalidPoseError, check_pose
+from kr6_description.poses import InvalidPoseError, check_pose, wrap_angle
 
 __all__ = ["DEFAULT_DT", "ERROR_CODES", "MotionPlan", "MotionPlanner", "MotionPlanningError",
            "MotionSegment", "PlannedSegment", "SegmentType", "path_deviation"]
@@ -139,11 +139,6 @@ def _interp_rows(x: np.ndarray, Y: np.ndarray, xi: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(x, xi, side="right") - 1, 0, len(x) - 2)
     w = ((xi - x[i]) / (x[i + 1] - x[i]))[:, None]
     return (1.0 - w) * Y[i] + w * Y[i + 1]
-
-
-def _wrap_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a - b wrapped into [-pi, pi) (rad)."""
-    return np.remainder(a - b + math.pi, 2.0 * math.pi) - math.pi
 
 
 def _end_at_rest(*rates: np.ndarray) -> None:
@@ -399,22 +394,22 @@ class MotionPlanner:
         result = self.kinematics.inverse_kinematics_batch(path.poses(s), seed=q_ref)
         Q = result.q
         if branch is None:
-            start = np.max(np.abs(_wrap_diff(Q[0], q_ref)), axis=1)
+            start = np.max(np.abs(wrap_angle(Q[0] - q_ref)), axis=1)
             branch = int(np.argmin(np.where(np.isnan(start), np.inf, start)))
         chain = Q[:, branch, :]
         reachable = result.reachable[:, branch]
         switch = len(s)
         if q_ref.ndim == 1:
-            first = q_ref + _wrap_diff(chain[0], q_ref)
-            steps = np.cumsum(_wrap_diff(chain[1:], chain[:-1]), axis=0)
+            first = q_ref + wrap_angle(chain[0] - q_ref)
+            steps = np.cumsum(wrap_angle(chain[1:] - chain[:-1]), axis=0)
             chain = np.vstack([first, first + steps])
-            others = np.max(np.abs(_wrap_diff(Q[1:], chain[:-1, None, :])), axis=2)
+            others = np.max(np.abs(wrap_angle(Q[1:] - chain[:-1, None, :])), axis=2)
             others = np.where(np.isnan(others), np.inf, others)
             changed = np.flatnonzero(others[:, branch] > np.min(others, axis=1) + 1e-9)
             if changed.size:
                 switch = int(changed[0]) + 1
         else:
-            chain = q_ref + _wrap_diff(chain, q_ref)
+            chain = q_ref + wrap_angle(chain - q_ref)
         return chain, branch, reachable, switch, bool(np.any(result.reachable[-1]))
 
     def _limit_violation(self, Q: np.ndarray) -> tuple[int, str]:

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, TransformStamped, Wrench
+from geometry_msgs.msg import Point, Pose, PoseStamped, Wrench
 from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -355,16 +355,3 @@ def point_to_array(msg: Point, field: str = "point") -> np.ndarray:
     if not np.isfinite(p).all():
         raise MessageConversionError(field, "contains NaN or infinity")
     return p
-
-
-def transform_from_matrix(X: np.ndarray, parent: str, child: str,
-                          stamp: Time | None = None) -> TransformStamped:
-    """TransformStamped ``X_parent_child`` (frame_id parent, child_frame_id child)."""
-    msg = TransformStamped()
-    if stamp is not None:
-        msg.header.stamp = stamp
-    msg.header.frame_id = parent
-    msg.child_frame_id = child
-    t, r = msg.transform.translation, msg.transform.rotation
-    t.x, t.y, t.z, r.x, r.y, r.z, r.w = position_quaternion_floats(X)
-    return msg
