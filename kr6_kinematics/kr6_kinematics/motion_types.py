@@ -9,6 +9,7 @@ rad; poses ``X_BT`` of tool0 T in base_link B.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Sequence
@@ -22,6 +23,11 @@ from kr6_kinematics.motion_path import CartesianPath
 DEFAULT_DT = 0.004
 #: Error codes of :class:`MotionPlanningError` (names of kr6_interfaces/ErrorCodes).
 ERROR_CODES = ("INVALID_GOAL", "NO_IK_SOLUTION", "JOINT_LIMITS_VIOLATED")
+#: Tolerances of the planner modules: joint positions (rad) at the limits, zero length (m).
+LIMIT_TOLERANCE = 1e-9
+LENGTH_TOLERANCE = 1e-9
+#: Joint limits (v, a, j) of one segment: three (6,) arrays in rad/s, rad/s^2, rad/s^3.
+JointLimits = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 class SegmentType(IntEnum):
@@ -79,6 +85,39 @@ class MotionSegment:
     def circ(cls, p_via: np.ndarray, X_BT: np.ndarray, **options: float) -> "MotionSegment":
         """CIRC through the point ``p_via`` (m) to a tool0 pose."""
         return cls(SegmentType.CIRC, X_BT=X_BT, p_via=p_via, **options)
+
+
+@dataclass
+class Piece:
+    """One segment planned fine on its own time grid ``k dt`` (k = 0 .. n-1), before
+    blending and assembly: samples q, v, a, j (n, 6), its ruckig ``duration`` (s), the
+    joint ``limits`` (v, a, j) it was planned within, the requested blend radius (m)
+    and, for LIN/CIRC, its path, the TCP positions ``p_BT`` (n, 3) and path speed."""
+
+    index: int
+    type: SegmentType
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    j: np.ndarray
+    duration: float
+    limits: JointLimits
+    blend_requested: float
+    path: CartesianPath | None = None
+    p_BT: np.ndarray | None = None
+    path_speed: float = math.nan
+    slowed: bool = False
+
+
+def end_at_rest(*rates: np.ndarray) -> None:
+    """Zero the last row of each array (the end state, at rest up to ruckig's rounding)."""
+    for x in rates:
+        x[-1] = 0.0
+
+
+def xyz_text(p: np.ndarray) -> str:
+    """A position (3,) in m as text for error messages."""
+    return "(" + ", ".join(f"{x:.4f}" for x in p) + ") m"
 
 
 @dataclass(frozen=True, eq=False)
