@@ -271,16 +271,14 @@ def rpy_from_rotation(R: np.ndarray,
 def rotation_angle(R_1: np.ndarray, R_2: np.ndarray) -> float | np.ndarray:
     """Angle (rad, in [0, pi]) of the rotation ``R_1^T R_2`` between two orientations.
 
-    Uses ``atan2(|vee(E - E^T)| / 2, (tr E - 1) / 2)`` with ``E = R_1^T R_2``, which is
-    accurate for small angles too (an ``acos`` of the trace alone is not below ~1e-8).
+    The magnitude of scipy's ``Rotation`` of ``R_1^T R_2`` (``2 atan2(|v|, |w|)`` of its
+    quaternion), accurate for small angles too (an ``acos`` of the trace is not below
+    ~1e-8).
     """
     R_1 = _as_array(R_1, (3, 3), "rotation", InvalidPoseError)
     R_2 = _as_array(R_2, (3, 3), "rotation", InvalidPoseError)
     E = np.swapaxes(R_1, -1, -2) @ R_2
-    axis = np.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0],
-                     E[..., 1, 0] - E[..., 0, 1]], axis=-1)
-    trace = E[..., 0, 0] + E[..., 1, 1] + E[..., 2, 2]
-    angle = np.arctan2(0.5 * np.linalg.norm(axis, axis=-1), 0.5 * (trace - 1.0))
+    angle = Rotation.from_matrix(E.reshape(-1, 3, 3)).magnitude().reshape(E.shape[:-2])
     return _scalar_or_array(angle)
 
 
