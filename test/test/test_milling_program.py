@@ -10,11 +10,11 @@ from kr6_interfaces.msg import ErrorCodes
 from kr6_kinematics.program import load_program
 
 START_TIMEOUT_S = 30.0
-FINE_PATH_TOL_M = 1e-3
-#: When the host stalled motion_server beyond its window lead (the result says so), the
-#: robot slowed down and sped up again on the path: the servo lag of that costs up to a
-#: few millimetres (seen: 3.0 mm in CI), a bent path would cost tens.
-STALLED_PATH_TOL_M = 6e-3
+#: Max deviation of the simulated tool0 from the programmed path outside blends (bench
+#: motion: 0.17 mm, the same when the host stalls motion_server 0.3-1 s beyond its window
+#: lead: the robot then slows down and speeds up again on the path; a bent path or a
+#: skipped sample at a window switch costs millimetres).
+PATH_TOL_M = 1e-3
 
 
 def test_b7_milling_program_on_sim_robot(ros):
@@ -30,8 +30,6 @@ def test_b7_milling_program_on_sim_robot(ros):
     assert outcome.error_code == ErrorCodes.SUCCESS, outcome.message + logs
     assert outcome.segments == len(program.steps) + 1
     assert outcome.feedback_count > 10
-    stalled = "stream stalled" in outcome.message
-    assert outcome.max_deviation_on_path <= (STALLED_PATH_TOL_M if stalled
-                                             else FINE_PATH_TOL_M), outcome.message
+    assert outcome.max_deviation_on_path <= PATH_TOL_M, outcome.message
     assert outcome.max_blend_excess <= 0.0, outcome.message
     assert all(p.alive() for p in procs), logs

@@ -210,10 +210,9 @@ def test_goal_pose_preempts_a_running_goal_smoothly(stack):
 
 
 #: The milling program on the simulated robot with a streamer stall injected (bench
-#: motion, quiet host: 0.17 mm outside blends). On a loaded host the streamer may also
-#: stall beyond its window lead: the robot then slows down and speeds up again on the
-#: path (plan_stream), which costs a few tenths of a millimetre of servo lag, never a bent
-#: path (that would be tens of millimetres).
+#: motion: 0.17 mm outside blends, also with stalls of 0.3-1 s beyond the window lead:
+#: the robot then slows down and speeds up again on the path (plan_stream); a bent path
+#: would cost tens of millimetres).
 MILLING_PATH_TOL_M = 0.6e-3
 
 
