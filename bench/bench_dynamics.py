@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from bench_dynamics_core import run_core
-from kr6_bringup_scripts.bag_writer import header_stamp_ns
+from kr6_bringup_scripts.bag.cdr import header_stamp_ns
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import time_to_seconds
 from kr6_description.ros.service_thread import NotForTheExecutor

@@ -33,8 +33,8 @@ from typing import Any
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from kr6_bringup_scripts import bag_tools
-from kr6_bringup_scripts.bag_writer import summary_path
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.bag.metadata import summary_path
 from kr6_bringup_scripts.domain import lease_domain
 from kr6_bringup_scripts.processes import NodeProcess, node_command
 from ros_bench import CpuWindow, measure_cpu, verdict

@@ -21,8 +21,8 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "kr6_record = kr6_bringup_scripts.recorder:main",
-            "kr6_replay = kr6_bringup_scripts.player:main",
+            "kr6_record = kr6_bringup_scripts.bag.recorder:main",
+            "kr6_replay = kr6_bringup_scripts.bag.player:main",
             "foxglove_bridge = kr6_bringup_scripts.foxglove_bridge:main",
         ],
     },

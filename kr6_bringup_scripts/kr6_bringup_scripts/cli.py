@@ -27,7 +27,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node, NodeNameNonExistentError
 
-from kr6_bringup_scripts.msg_definitions import message_class
+from kr6_bringup_scripts.bag.definitions import message_class
 from kr6_description import default_model
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import ServiceTimeoutError, call_service, spin_until

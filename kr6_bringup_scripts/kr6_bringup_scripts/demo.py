@@ -125,7 +125,7 @@ def _outside_node_requests(session, goal_pub, tool: str, report: list[str],
 def run_demo(runs_dir: Path) -> int:
     from geometry_msgs.msg import PoseStamped
 
-    from kr6_bringup_scripts.bag_tools import bag_info
+    from kr6_bringup_scripts.bag.tools import bag_info
     from kr6_bringup_scripts.cli import Session
     from kr6_bringup_scripts.plots import plot_bag
     from kr6_bringup_scripts.program_runner import run_program

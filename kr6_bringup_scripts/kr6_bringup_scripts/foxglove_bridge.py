@@ -6,7 +6,7 @@ A Foxglove WebSocket server (``foxglove-sdk``, subprotocol ``foxglove.sdk.v1``) 
 
 - every topic of the graph, as it appears (polled every ``DISCOVERY_PERIOD_S``), is a
   channel with schema encoding ``ros2msg`` (the full definition text, as the recorder
-  writes it: :mod:`kr6_bringup_scripts.msg_definitions`) and message encoding ``cdr``; a
+  writes it: :mod:`kr6_bringup_scripts.bag.definitions`) and message encoding ``cdr``; a
   type without a findable definition gets an empty schema and a warning. Hidden topics
   only with ``include_hidden``.
 - A topic is subscribed while at least one client subscribes to its channel, ``raw=True``
@@ -67,10 +67,10 @@ from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
-from kr6_bringup_scripts.bag_writer import serialize
-from kr6_bringup_scripts.msg_definitions import (MessageDefinitionError, MessageDefinitions,
+from kr6_bringup_scripts.bag.cdr import serialize
+from kr6_bringup_scripts.bag.definitions import (MessageDefinitionError, MessageDefinitions,
                                                  canonical_type_name, message_class)
-from kr6_bringup_scripts.recorder import subscription_qos
+from kr6_bringup_scripts.bag.recorder import subscription_qos
 from kr6_description.ros import names, qos
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros.service_thread import NotForTheExecutor

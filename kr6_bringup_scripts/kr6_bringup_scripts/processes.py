@@ -17,8 +17,8 @@ NODE_MODULES = {
     "motion_server": "kr6_kinematics.motion_server",
     "dynamics_server": "kr6_dynamics.dynamics_server",
     "sim_robot": "kr6_dynamics.sim_robot",
-    "kr6_record": "kr6_bringup_scripts.recorder",
-    "kr6_replay": "kr6_bringup_scripts.player",
+    "kr6_record": "kr6_bringup_scripts.bag.recorder",
+    "kr6_replay": "kr6_bringup_scripts.bag.player",
     "foxglove_bridge": "kr6_bringup_scripts.foxglove_bridge",
 }
 

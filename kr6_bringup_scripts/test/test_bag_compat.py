@@ -17,10 +17,10 @@ from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 
-from kr6_bringup_scripts import bag_tools
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.bag.definitions import message_class
 from kr6_bringup_scripts.plots import plot_bag
 from kr6_bringup_scripts.processes import node_command
-from kr6_bringup_scripts.recorder import message_class
 
 OLD_BAG = Path(__file__).with_name("data") / "recorder_0_1_computed_tf.mcap"
 COUNTS = {"/joint_states": 210, "/kr6/joint_setpoint": 210, "/tf": 70, "/tf_static": 1,

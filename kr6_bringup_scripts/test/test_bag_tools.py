@@ -8,9 +8,11 @@ from mcap_ros2.decoder import DecoderFactory
 from std_msgs.msg import String
 from test_bag_writer import MS, T0_NS, joint_state
 
-from kr6_bringup_scripts import bag_tools
-from kr6_bringup_scripts.bag_writer import (TF_STATIC_QOS, BagError, BagWriter, TopicSpec,
-                                            parse_qos_profiles, serialize)
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.bag.cdr import serialize
+from kr6_bringup_scripts.bag.metadata import (TF_STATIC_QOS, BagError, TopicSpec,
+                                              parse_qos_profiles)
+from kr6_bringup_scripts.bag.writer import BagWriter
 
 N = 2000
 

@@ -17,13 +17,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
-from kr6_bringup_scripts import bag_tools
-from kr6_bringup_scripts.bag_writer import (TF_STATIC_QOS, BagError, BagWriter, GapDetector,
-                                            OfferedQos, TopicSpec, cdr_length,
-                                            header_stamp_ns, parse_qos_profiles,
-                                            qos_profiles_yaml, serialize)
-from kr6_bringup_scripts.msg_definitions import (SEPARATOR, MessageDefinitions,
-                                                 msg_dependencies)
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.bag.cdr import cdr_length, header_stamp_ns, serialize
+from kr6_bringup_scripts.bag.definitions import SEPARATOR, MessageDefinitions, msg_dependencies
+from kr6_bringup_scripts.bag.metadata import (TF_STATIC_QOS, BagError, OfferedQos, TopicSpec,
+                                              parse_qos_profiles, qos_profiles_yaml)
+from kr6_bringup_scripts.bag.writer import BagWriter, GapDetector
 from kr6_interfaces.msg import MotionSegment
 
 T0_NS = 1_700_000_000_000_000_000
@@ -343,7 +342,7 @@ def test_action_feedback_and_status_types_have_definitions(tmp_path):
     """rosbag2 records ``.../_action/feedback`` and ``.../_action/status``: both get their
     full definition (the feedback type is generated from the .action file)."""
     from action_msgs.msg import GoalStatus, GoalStatusArray
-    from kr6_bringup_scripts.msg_definitions import message_class
+    from kr6_bringup_scripts.bag.definitions import message_class
     feedback_type = "kr6_interfaces/action/ExecuteMotion_FeedbackMessage"
     cls = message_class(feedback_type)
     msg = cls()
@@ -427,11 +426,11 @@ def test_rosbag2_metadata_written_when_the_file_opens(tmp_path):
 
 
 def test_serialize_raises_when_the_cdr_length_fails(monkeypatch):
-    from kr6_bringup_scripts import bag_writer
+    from kr6_bringup_scripts.bag import cdr
 
     def broken(_msg):
         raise TypeError("unsupported field type")
-    monkeypatch.setattr(bag_writer, "cdr_length", broken)
+    monkeypatch.setattr(cdr, "cdr_length", broken)
     with pytest.raises(BagError, match="CDR length"):
-        bag_writer.serialize(String(data="abc"))
-    assert len(bag_writer.serialize(String(data="abc"), 12)) == 12
+        cdr.serialize(String(data="abc"))
+    assert len(cdr.serialize(String(data="abc"), 12)) == 12

@@ -9,11 +9,12 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 from test_bag_writer import MS, T0_NS, joint_state
 
-from kr6_bringup_scripts import player, recorder
-from kr6_bringup_scripts.bag_writer import (TF_STATIC_QOS, BagWriter, OfferedQos, TopicSpec,
-                                            serialize)
-from kr6_bringup_scripts.recorder import (RecorderError, TopicSelection, offered_qos,
-                                          subscription_qos)
+from kr6_bringup_scripts.bag import player, recorder
+from kr6_bringup_scripts.bag.cdr import serialize
+from kr6_bringup_scripts.bag.metadata import TF_STATIC_QOS, OfferedQos, TopicSpec
+from kr6_bringup_scripts.bag.recorder import (RecorderError, TopicSelection, offered_qos,
+                                              subscription_qos)
+from kr6_bringup_scripts.bag.writer import BagWriter
 from kr6_description.ros import names
 from kr6_description.ros.qos import LATCHED, RECORDER, RECORDER_DEPTH, STATE, TOPIC_QOS
 

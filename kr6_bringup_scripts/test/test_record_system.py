@@ -23,11 +23,11 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 
-from kr6_bringup_scripts import bag_tools
-from kr6_bringup_scripts.bag_writer import summary_path
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.bag.definitions import message_class
+from kr6_bringup_scripts.bag.metadata import summary_path
 from kr6_bringup_scripts.domain import lease_domain
 from kr6_bringup_scripts.processes import NodeProcess, node_command
-from kr6_bringup_scripts.recorder import message_class
 from kr6_description import default_model
 from kr6_description.dh import dh_chain
 

@@ -30,7 +30,7 @@ from rclpy.action import ActionClient
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from kr6_bringup_scripts import bag_tools
+from kr6_bringup_scripts.bag import tools as bag_tools
 from kr6_bringup_scripts.processes import NodeProcess
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import pose_from_matrix
@@ -209,7 +209,7 @@ def bag_joint_states(path: Path) -> list[tuple[int, int]]:
 
 def recover_bag(bag: Path, env: dict[str, str]) -> tuple[Path, str]:
     """``./kr6 bag recover BAG`` (bag_tools' command line); the recovered file."""
-    result = subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.bag_tools", "recover",
+    result = subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.bag.tools", "recover",
                              str(bag)], env=env, capture_output=True, text=True,
                             timeout=RECOVER_TIMEOUT_S)
     if result.returncode != 0:

@@ -19,8 +19,8 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from kr6_bringup_scripts.bag_writer import serialize
-from kr6_bringup_scripts.msg_definitions import MessageDefinitions
+from kr6_bringup_scripts.bag.cdr import serialize
+from kr6_bringup_scripts.bag.definitions import MessageDefinitions
 from kr6_bringup_scripts.processes import NODE_MODULES
 from kr6_description.poses import rotation_angle
 from kr6_description.ros import names, qos

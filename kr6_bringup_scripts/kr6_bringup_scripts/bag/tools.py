@@ -2,9 +2,9 @@
 
 Command line (also ``./kr6 bag ...``)::
 
-    python -m kr6_bringup_scripts.bag_tools info BAG...            # like `ros2 bag info`
-    python -m kr6_bringup_scripts.bag_tools recover FILE [-o OUT] [--in-place]
-    python -m kr6_bringup_scripts.bag_tools reindex DIR            # write DIR/metadata.yaml
+    python -m kr6_bringup_scripts.bag.tools info BAG...            # like `ros2 bag info`
+    python -m kr6_bringup_scripts.bag.tools recover FILE [-o OUT] [--in-place]
+    python -m kr6_bringup_scripts.bag.tools reindex DIR            # write DIR/metadata.yaml
 
 ``BAG`` is a ``.mcap`` file, a split set's base name (``run.mcap`` for ``run_0.mcap``,
 ``run_1.mcap``, ...) or a directory of ``.mcap`` files. ``recover`` stream-reads every
@@ -28,9 +28,10 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from kr6_bringup_scripts.bag_writer import (BagError, BagWriter, FileInfo, TopicSpec,
-                                            dump_yaml, parse_qos_profiles, rosbag2_metadata)
-from kr6_bringup_scripts.msg_definitions import MessageDefinition
+from kr6_bringup_scripts.bag.definitions import MessageDefinition
+from kr6_bringup_scripts.bag.metadata import (BagError, FileInfo, TopicSpec, dump_yaml,
+                                              parse_qos_profiles, rosbag2_metadata)
+from kr6_bringup_scripts.bag.writer import BagWriter
 
 _SPLIT_INDEX = re.compile(r"_(\d+)$")
 

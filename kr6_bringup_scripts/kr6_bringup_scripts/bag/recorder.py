@@ -2,7 +2,7 @@
 
 Usage (also ``./kr6 record FILE ...``)::
 
-    python -m kr6_bringup_scripts.recorder FILE [--topics T ...] [--regex R]
+    python -m kr6_bringup_scripts.bag.recorder FILE [--topics T ...] [--regex R]
         [--split-size MB] [--split-duration S] [--compression zstd|lz4|none]
         [--include-hidden] [--best-effort] [--ros-args ...]
 
@@ -19,7 +19,7 @@ deserialisation), depth ``qos.RECORDER_DEPTH``, reliability and durability adapt
 its publishers (transient local if all publishers are: ``/robot_description``,
 ``/tf_static``). Subscriptions are not run by the executor: a drain thread takes every
 waiting message each 50 ms straight into the
-:class:`~kr6_bringup_scripts.bag_writer.BagWriter` (a quarter of the CPU of one executor
+:class:`~kr6_bringup_scripts.bag.writer.BagWriter` (a quarter of the CPU of one executor
 callback per message); the executor only polls the graph and serves parameters.
 ``log_time`` is the DDS receive time, ``publish_time`` the DDS source time.
 
@@ -50,11 +50,12 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 
-from kr6_bringup_scripts.bag_writer import (DURATION_INFINITE_NS, BagError, BagWriter,
-                                            GapDetector, OfferedQos, TopicSpec,
-                                            header_stamp_ns, summary_path)
-from kr6_bringup_scripts.msg_definitions import (MessageDefinitionError, MessageDefinitions,
+from kr6_bringup_scripts.bag.cdr import header_stamp_ns
+from kr6_bringup_scripts.bag.definitions import (MessageDefinitionError, MessageDefinitions,
                                                  canonical_type_name, message_class)
+from kr6_bringup_scripts.bag.metadata import (DURATION_INFINITE_NS, BagError, OfferedQos,
+                                              TopicSpec, summary_path)
+from kr6_bringup_scripts.bag.writer import BagWriter, GapDetector
 from kr6_description.ros import names
 from kr6_description.ros.qos import RECORDER, TOPIC_QOS
 from kr6_description.ros.service_thread import NotForTheExecutor

@@ -7,7 +7,7 @@ No rclpy here: messages come in as CDR bytes (from ``raw=True`` subscriptions or
 File layout (what rosbag2_storage_mcap writes, Jazzy):
 
 - header profile ``ros2``; schemas ``ros2msg`` with the full definition text
-  (:mod:`kr6_bringup_scripts.msg_definitions`); channels with message encoding ``cdr``
+  (:mod:`kr6_bringup_scripts.bag.definitions`); channels with message encoding ``cdr``
   and metadata ``offered_qos_profiles`` (YAML, rosbag2 metadata version 9: enum names)
   and ``topic_type_hash`` (RIHS01);
 - a ``rosbag2`` metadata record with ``serialized_metadata`` (the bag's metadata YAML)
@@ -23,7 +23,7 @@ writes every queued message older than ``reorder_window_s`` in ``log_time`` orde
 channels, and closes the chunk in progress once it is ``chunk_interval_s`` old (flush to
 the OS, then ``fsync`` off the caller's thread). A process killed with SIGKILL therefore
 leaves every chunk older than ``reorder_window_s + chunk_interval_s`` (< 1 s) intact;
-``bag_tools recover`` rewrites such a file whole.
+``./kr6 bag recover`` (:mod:`kr6_bringup_scripts.bag.tools`) rewrites such a file whole.
 
 Splits (``split_size_bytes`` / ``split_duration_s``): ``run.mcap`` becomes ``run_0.mcap``,
 ``run_1.mcap``, ... (rosbag2 style); the last messages of latched (transient-local)
@@ -36,172 +36,28 @@ from __future__ import annotations
 import heapq
 import logging
 import os
-import struct
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable, Iterable, Sequence
+from typing import IO, Callable
 
-import yaml
 from mcap import __version__ as MCAP_VERSION
 from mcap.writer import CompressionType, Writer
 
-from kr6_bringup_scripts.msg_definitions import (MessageDefinition, MessageDefinitionError,
+from kr6_bringup_scripts.bag.definitions import (MessageDefinition, MessageDefinitionError,
                                                  MessageDefinitions, canonical_type_name)
+from kr6_bringup_scripts.bag.metadata import (MESSAGE_ENCODING, PROFILE, BagError, FileInfo,
+                                              TopicSpec, bag_path, dump_yaml,
+                                              qos_profiles_yaml, rosbag2_metadata, split_path)
 
-PROFILE = "ros2"
-MESSAGE_ENCODING = "cdr"
 LIBRARY = f"kr6_record 0.1.0 (mcap-python {MCAP_VERSION})"
-ROSBAG2_METADATA_VERSION = 9
-ROS_DISTRO = "jazzy"
-
-#: RMW_DURATION_INFINITE (ns): what rmw reports for an unset deadline/lifespan/lease.
-DURATION_INFINITE_NS = 9223372036854775807
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 
-# rmw enum values (rosbag2 metadata version <= 8 stored these integers).
-_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
-                4: "best_available"}
-_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
-               4: "best_available"}
-_LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node",
-               3: "manual_by_topic", 4: "unknown", 5: "best_available"}
-
-
 _LOG = logging.getLogger(__name__)
-
-
-class BagError(RuntimeError):
-    """A bag cannot be written, read or repaired; the message says which file and why."""
-
-
-# --------------------------------------------------------------------------- QoS
-
-
-@dataclass(frozen=True)
-class OfferedQos:
-    """A publisher's offered QoS as rosbag2 stores it (policy names as rmw spells them).
-
-    Durations in ns; :data:`DURATION_INFINITE_NS` means unset. ``depth`` 0 and history
-    ``unknown`` are what DDS discovery reports for a remote publisher.
-    """
-
-    history: str = "keep_last"
-    depth: int = 0
-    reliability: str = "reliable"
-    durability: str = "volatile"
-    deadline_ns: int = DURATION_INFINITE_NS
-    lifespan_ns: int = DURATION_INFINITE_NS
-    liveliness: str = "automatic"
-    liveliness_lease_duration_ns: int = DURATION_INFINITE_NS
-    avoid_ros_namespace_conventions: bool = False
-
-    def as_dict(self) -> dict[str, Any]:
-        """The YAML mapping of rosbag2 metadata version 9."""
-        def duration(ns: int) -> dict[str, int]:
-            sec, nsec = divmod(int(ns), 10**9)
-            return {"sec": sec, "nsec": nsec}
-        return {"history": self.history, "depth": int(self.depth),
-                "reliability": self.reliability, "durability": self.durability,
-                "deadline": duration(self.deadline_ns), "lifespan": duration(self.lifespan_ns),
-                "liveliness": self.liveliness,
-                "liveliness_lease_duration": duration(self.liveliness_lease_duration_ns),
-                "avoid_ros_namespace_conventions": bool(self.avoid_ros_namespace_conventions)}
-
-    @classmethod
-    def from_dict(cls, entry: dict[str, Any]) -> "OfferedQos":
-        """Parse one profile of either metadata version (enum names or integers)."""
-        def name(value: Any, table: dict[int, str]) -> str:
-            if isinstance(value, bool):
-                raise BagError(f"bad QoS policy value {value!r}")
-            if isinstance(value, int):
-                return table.get(value, "unknown")
-            return str(value).lower()
-
-        def duration(value: Any) -> int:
-            if not isinstance(value, dict):
-                return DURATION_INFINITE_NS
-            ns = int(value.get("sec", 0)) * 10**9 + int(value.get("nsec", 0))
-            # Foxy-era "infinite" values (rosbag2_storage/qos.cpp) mean unset, too.
-            return DURATION_INFINITE_NS if ns >= 0x7FFFFFFF * 10**9 else ns
-
-        return cls(history=name(entry.get("history", 1), _HISTORY),
-                   depth=int(entry.get("depth", 0) or 0),
-                   reliability=name(entry.get("reliability", 1), _RELIABILITY),
-                   durability=name(entry.get("durability", 2), _DURABILITY),
-                   deadline_ns=duration(entry.get("deadline")),
-                   lifespan_ns=duration(entry.get("lifespan")),
-                   liveliness=name(entry.get("liveliness", 1), _LIVELINESS),
-                   liveliness_lease_duration_ns=duration(entry.get("liveliness_lease_duration")),
-                   avoid_ros_namespace_conventions=bool(
-                       entry.get("avoid_ros_namespace_conventions", False)))
-
-
-#: What tf2_ros broadcasters offer (used for the /tf and /tf_static the recorder computes).
-TF_QOS = OfferedQos(history="keep_last", depth=100)
-TF_STATIC_QOS = OfferedQos(history="keep_last", depth=1, durability="transient_local")
-
-
-def qos_profiles_yaml(profiles: Iterable[OfferedQos]) -> str:
-    """``offered_qos_profiles`` channel metadata, formatted as yaml-cpp dumps it."""
-    lines = []
-    for qos in profiles:
-        entry = qos.as_dict()
-        first = True
-        for key, value in entry.items():
-            prefix = "- " if first else "  "
-            first = False
-            if isinstance(value, dict):
-                lines.append(f"{prefix}{key}:")
-                lines += [f"    {k}: {v}" for k, v in value.items()]
-            elif isinstance(value, bool):
-                lines.append(f"{prefix}{key}: {'true' if value else 'false'}")
-            else:
-                lines.append(f"{prefix}{key}: {value}")
-    return "\n".join(lines) if lines else "[]"
-
-
-def parse_qos_profiles(text: str | list | None) -> list[OfferedQos]:
-    """Channel metadata ``offered_qos_profiles`` (YAML text or a parsed list) -> profiles."""
-    if not text:
-        return []
-    try:
-        entries = yaml.safe_load(text) if isinstance(text, str) else text
-    except yaml.YAMLError as exc:
-        raise BagError(f"offered_qos_profiles is not YAML: {exc}") from None
-    if not entries:
-        return []
-    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
-        raise BagError(f"offered_qos_profiles is not a list of profiles: {text!r}")
-    return [OfferedQos.from_dict(e) for e in entries]
-
-
-# --------------------------------------------------------------------------- topics
-
-
-@dataclass(frozen=True)
-class TopicSpec:
-    """One topic to record: ``type`` like ``sensor_msgs/msg/JointState``.
-
-    ``offered_qos`` are the QoS profiles its publishers offered (channel metadata);
-    ``type_hash`` is the RIHS01 hash ('' -> looked up in the type description).
-    """
-
-    name: str
-    type: str
-    offered_qos: tuple[OfferedQos, ...] = ()
-    type_hash: str = ""
-
-    @property
-    def latched(self) -> bool:
-        """Transient local: every publisher keeps its last message for late joiners."""
-        return bool(self.offered_qos) and all(q.durability == "transient_local"
-                                              for q in self.offered_qos)
 
 
 @dataclass
@@ -262,164 +118,6 @@ class GapDetector:
             return
         if self._period and dt * 2 > 3 * self._period:
             self.stamp_gaps += int(round(dt / self._period)) - 1
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """Stamp (ns) of a CDR message whose first field is a ``std_msgs/Header``."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] & 1 else ">iI"
-    sec, nanosec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
-# --------------------------------------------------------------------------- serializing
-
-_CDR_SIZES = {"boolean": 1, "octet": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2,
-              "uint16": 2, "wchar": 2, "float": 4, "int32": 4, "uint32": 4, "double": 8,
-              "int64": 8, "uint64": 8, "long double": 16}
-
-
-def _align(offset: int, size: int) -> int:
-    size = min(size, 8)
-    return (offset + size - 1) // size * size
-
-
-def _cdr_value_end(slot: Any, value: Any, offset: int) -> int:
-    from rosidl_parser import definition as d
-    if isinstance(slot, d.BasicType):
-        size = _CDR_SIZES[slot.typename]
-        return _align(offset, size) + size
-    if isinstance(slot, d.AbstractString):
-        return _align(offset, 4) + 4 + len(value.encode("utf-8")) + 1
-    if isinstance(slot, d.AbstractWString):
-        return _align(offset, 4) + 4 + 4 * len(value)
-    if isinstance(slot, d.NamespacedType):
-        return _cdr_struct_end(value, offset)
-    if isinstance(slot, d.AbstractNestedType):
-        if isinstance(slot, d.AbstractSequence):
-            offset = _align(offset, 4) + 4
-        element = slot.value_type
-        if isinstance(element, d.BasicType):
-            if len(value) == 0:
-                return offset
-            size = _CDR_SIZES[element.typename]
-            return _align(offset, size) + size * len(value)
-        for item in value:
-            offset = _cdr_value_end(element, item, offset)
-        return offset
-    raise TypeError(f"unsupported field type {slot!r}")
-
-
-def _cdr_struct_end(msg: Any, offset: int) -> int:
-    slots = type(msg).SLOT_TYPES
-    if not slots:
-        return offset + 1       # an empty message carries one dummy uint8
-    for name, slot in zip(msg.get_fields_and_field_types(), slots):
-        offset = _cdr_value_end(slot, getattr(msg, name), offset)
-    return offset
-
-
-def cdr_length(msg: Any) -> int:
-    """Exact XCDR1 length (bytes, 4-byte encapsulation header included) of a ROS message."""
-    return 4 + _cdr_struct_end(msg, 0)
-
-
-def serialize(msg: Any, length: int | None = None) -> bytes:
-    """CDR bytes of ``msg`` by rclpy's serializer, cut to the exact length.
-
-    ``rclpy.serialization.serialize_message`` returns Fast DDS's *estimated* size, with
-    uninitialised bytes after the message; strict readers (rosbags) reject those.
-    ``length`` (:func:`cdr_length`, ~0.1 ms to compute) may be passed when known. Raises
-    :class:`BagError` when the exact length cannot be computed or exceeds what rclpy
-    wrote (the bytes would be rejected by strict readers).
-    """
-    from rclpy.serialization import serialize_message
-    data = serialize_message(msg)
-    if length is None:
-        try:
-            length = cdr_length(msg)
-        except (TypeError, KeyError, AttributeError) as exc:
-            raise BagError(f"cannot compute the CDR length of a {type(msg).__name__}: "
-                           f"{exc!r}") from None
-    if length > len(data):
-        raise BagError(f"CDR length {length} of a {type(msg).__name__} exceeds the "
-                       f"{len(data)} bytes rclpy serialized")
-    return data[:length]
-
-
-# --------------------------------------------------------------------------- naming
-
-
-def bag_path(path: str | Path) -> Path:
-    """The bag file name: ``path`` with ``.mcap`` appended unless it has it."""
-    path = Path(path)
-    return path if path.suffix == ".mcap" else path.with_name(path.name + ".mcap")
-
-
-def split_path(base: Path, index: int) -> Path:
-    """``run.mcap`` -> ``run_<index>.mcap`` (rosbag2's split naming)."""
-    return base.with_name(f"{base.stem}_{index}{base.suffix}")
-
-
-def summary_path(base: Path) -> Path:
-    """``run.mcap`` -> ``run.mcap.summary.json`` (per-topic counts and drops)."""
-    return base.with_name(base.name + ".summary.json")
-
-
-# --------------------------------------------------------------------------- rosbag2 metadata
-
-
-@dataclass
-class FileInfo:
-    """What one bag file holds (for the rosbag2 metadata)."""
-
-    path: Path
-    start_ns: int = 0
-    end_ns: int = 0
-    message_count: int = 0
-    topic_counts: dict[str, int] = field(default_factory=dict)
-
-
-def rosbag2_metadata(files: Sequence[FileInfo], topics: dict[str, TopicSpec],
-                     compression: str = "") -> dict[str, Any]:
-    """``rosbag2_bagfile_information`` (version 9) for ``files``: a rosbag2 ``BagMetadata``."""
-    counts: dict[str, int] = {}
-    for info in files:
-        for name, n in info.topic_counts.items():
-            counts[name] = counts.get(name, 0) + n
-    with_messages = [f for f in files if f.message_count]
-    start = min((f.start_ns for f in with_messages), default=0)
-    end = max((f.end_ns for f in with_messages), default=0)
-    topic_entries = []
-    for name, spec in topics.items():
-        topic_entries.append({
-            "topic_metadata": {
-                "name": name, "type": spec.type, "serialization_format": MESSAGE_ENCODING,
-                "offered_qos_profiles": [q.as_dict() for q in spec.offered_qos],
-                "type_description_hash": spec.type_hash},
-            "message_count": counts.get(name, 0)})
-    return {
-        "version": ROSBAG2_METADATA_VERSION,
-        "storage_identifier": "mcap",
-        "duration": {"nanoseconds": end - start},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": sum(f.message_count for f in files),
-        "topics_with_message_count": topic_entries,
-        "compression_format": compression,
-        "compression_mode": "",
-        "relative_file_paths": [f.path.name for f in files],
-        "files": [{"path": f.path.name,
-                   "starting_time": {"nanoseconds_since_epoch": f.start_ns},
-                   "duration": {"nanoseconds": f.end_ns - f.start_ns},
-                   "message_count": f.message_count} for f in files],
-        "custom_data": {},
-        "ros_distro": ROS_DISTRO,
-    }
-
-
-def dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
 
 
 # --------------------------------------------------------------------------- writer

@@ -2,12 +2,12 @@
 
 Usage (also ``./kr6 replay BAG ...``)::
 
-    python -m kr6_bringup_scripts.player BAG [--rate R] [--loop] [--topics T ...]
+    python -m kr6_bringup_scripts.bag.player BAG [--rate R] [--loop] [--topics T ...]
         [--start-offset S] [--clock [HZ]] [--delay S] [--wait-for-subscribers S]
         [--ros-args ...]
 
 ``BAG`` is a file, a split set's base name or a directory (see
-:func:`~kr6_bringup_scripts.bag_tools.find_bag_files`); unfinished files play up to their
+:func:`~kr6_bringup_scripts.bag.tools.find_bag_files`); unfinished files play up to their
 last intact chunk. Each topic gets one publisher with the recorded QoS (channel metadata
 ``offered_qos_profiles``: reliability, durability, history/depth; transient local keeps
 the last message for late joiners). Latched topics go first: the last message of each
@@ -42,11 +42,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from kr6_bringup_scripts.bag_tools import (StreamScan, find_bag_files, iter_messages,
+from kr6_bringup_scripts.bag.definitions import MessageDefinitionError, message_class
+from kr6_bringup_scripts.bag.metadata import BagError, OfferedQos, TopicSpec
+from kr6_bringup_scripts.bag.tools import (StreamScan, find_bag_files, iter_messages,
                                            read_summary, stream_records, topic_spec)
-from kr6_bringup_scripts.bag_writer import BagError, OfferedQos, TopicSpec
-from kr6_bringup_scripts.msg_definitions import MessageDefinitionError
-from kr6_bringup_scripts.msg_definitions import message_class
 from kr6_description.ros import names
 from kr6_description.ros.client import subscribers_matched
 from kr6_description.ros.qos import CLOCK as CLOCK_QOS

@@ -1,0 +1,1 @@
+"""The bag stack: ROS 2 MCAP writer, message definitions, recorder, player and tools."""
