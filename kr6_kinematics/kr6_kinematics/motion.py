@@ -53,7 +53,7 @@ from kr6_kinematics.motion_profile import (ProfileError, calculate, make_input,
 from kr6_kinematics.motion_types import (DEFAULT_DT, ERROR_CODES, MotionPlan,
                                          MotionPlanningError, MotionSegment, PlannedSegment,
                                          SegmentType, deviation_from_paths, path_deviation)
-from kr6_description.poses import InvalidPoseError, check_pose
+from kr6_description.poses import InvalidPoseError, check_pose, wrap_angle
 
 __all__ = ["DEFAULT_DT", "ERROR_CODES", "MotionPlan", "MotionPlanner", "MotionPlanningError",
            "MotionSegment", "PlannedSegment", "SegmentType", "path_deviation"]
@@ -141,11 +141,6 @@ def _interp_rows(x: np.ndarray, Y: np.ndarray, xi: np.ndarray) -> np.ndarray:
     return (1.0 - w) * Y[i] + w * Y[i + 1]
 
 
-def _wrap_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a - b wrapped into [-pi, pi) (rad)."""
-    return np.remainder(a - b + math.pi, 2.0 * math.pi) - math.pi
-
-
 def _end_at_rest(*rates: np.ndarray) -> None:
     """Zero the last row of each array (the end state, at rest up to ruckig's rounding)."""
     for x in rates:
@@ -196,8 +191,6 @@ class MotionPlanner:
         self.wrist_threshold = float(wrist_threshold)
         self.shoulder_threshold = float(shoulder_threshold)
         self.elbow_threshold = float(elbow_threshold)
-        self._elbow_q3 = np.array(self.kinematics.elbow_singular_q3)
-        self._links = tuple(model.link_names)
 
     # -- public API --------------------------------------------------------------------
 
@@ -401,22 +394,22 @@ class MotionPlanner:
         result = self.kinematics.inverse_kinematics_batch(path.poses(s), seed=q_ref)
         Q = result.q
         if branch is None:
-            start = np.max(np.abs(_wrap_diff(Q[0], q_ref)), axis=1)
+            start = np.max(np.abs(wrap_angle(Q[0] - q_ref)), axis=1)
             branch = int(np.argmin(np.where(np.isnan(start), np.inf, start)))
         chain = Q[:, branch, :]
         reachable = result.reachable[:, branch]
         switch = len(s)
         if q_ref.ndim == 1:
-            first = q_ref + _wrap_diff(chain[0], q_ref)
-            steps = np.cumsum(_wrap_diff(chain[1:], chain[:-1]), axis=0)
+            first = q_ref + wrap_angle(chain[0] - q_ref)
+            steps = np.cumsum(wrap_angle(chain[1:] - chain[:-1]), axis=0)
             chain = np.vstack([first, first + steps])
-            others = np.max(np.abs(_wrap_diff(Q[1:], chain[:-1, None, :])), axis=2)
+            others = np.max(np.abs(wrap_angle(Q[1:] - chain[:-1, None, :])), axis=2)
             others = np.where(np.isnan(others), np.inf, others)
             changed = np.flatnonzero(others[:, branch] > np.min(others, axis=1) + 1e-9)
             if changed.size:
                 switch = int(changed[0]) + 1
         else:
-            chain = q_ref + _wrap_diff(chain, q_ref)
+            chain = q_ref + wrap_angle(chain - q_ref)
         return chain, branch, reachable, switch, bool(np.any(result.reachable[-1]))
 
     def _limit_violation(self, Q: np.ndarray) -> tuple[int, str]:
@@ -432,35 +425,17 @@ class MotionPlanner:
                    f"outside [{math.degrees(self.q_min[j]):.1f}, "
                    f"{math.degrees(self.q_max[j]):.1f}] deg")
 
-    def _jacobians(self, Q: np.ndarray) -> np.ndarray:
-        """Geometric Jacobians (N, 6, 6) of tool0 in base_link, rows [v; w]."""
-        kin = self.kinematics
-        p = kin.forward_kinematics_batch(Q)[:, :3, 3]
-        J = np.empty((len(Q), 6, 6))
-        for i, link in enumerate(self._links):
-            X = kin.forward_kinematics_batch(Q, link)
-            z = X[:, :3, 2]
-            J[:, :3, i] = np.cross(z, p - X[:, :3, 3])
-            J[:, 3:, i] = z
-        return J
-
     def _joint_rates(self, Q: np.ndarray, path: CartesianPath, s: np.ndarray) -> np.ndarray:
         """dq/ds (N, 6) = J^-1 dX/ds (rad/m)."""
-        return np.linalg.solve(self._jacobians(Q), path.twist_rates(s)[:, :, None])[:, :, 0]
+        return np.linalg.solve(self.kinematics.jacobian_batch(Q), path.twist_rates(s)[:, :, None])[:, :, 0]
 
     def _singularity(self, Q: np.ndarray) -> tuple[int, str]:
         """(first sample within a singularity threshold or N, description).
 
-        Distances as :class:`~kr6_kinematics.jacobian.SingularityReport`: q5 from a
-        multiple of pi (wrist), the wrist centre (origin of link_5, where the A4, A5 and
-        A6 axes meet) from the A1 axis (shoulder), q3 from the stretched / folded arm
-        (elbow).
+        Distances as :class:`~kr6_kinematics.jacobian.SingularityReport`
+        (:meth:`Kinematics.singularity_distances`).
         """
-        wrist = np.abs(np.remainder(Q[:, 4] + math.pi / 2, math.pi) - math.pi / 2)
-        p_W = self.kinematics.forward_kinematics_batch(Q, "link_5")[:, :3, 3]
-        shoulder = np.hypot(p_W[:, 0], p_W[:, 1])
-        elbow = np.min(np.abs(np.remainder(Q[:, 2:3] - self._elbow_q3 + math.pi / 2, math.pi)
-                              - math.pi / 2), axis=1)
+        wrist, shoulder, elbow = self.kinematics.singularity_distances(Q).T
         found = (len(Q), "")
         for name, distance, threshold, unit in (
                 ("wrist", wrist, self.wrist_threshold, "rad"),
