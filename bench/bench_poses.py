@@ -5,7 +5,7 @@ The message conversions of one pose (a service request or response, ``/tf``) cal
 :func:`~kr6_description.poses.pose_from_floats` and
 :func:`~kr6_description.poses.position_quaternion_floats`; everything batched goes
 through scipy. A ratio above 1 is how many times slower scipy is for one pose.
-Run with ``./kr6 exec -- python bench/bench_poses.py``.
+Run with ``./kr6 bench poses``.
 """
 
 from __future__ import annotations
