@@ -132,7 +132,10 @@ def urdf_joints(urdf: str) -> list[UrdfJoint]:
 
 
 def _quaternion_left_matrix(quat_xyzw: Sequence[float]) -> np.ndarray:
-    """(4, 4) L with ``L @ b = quat ⊗ b`` (Hamilton product, quaternions x, y, z, w)."""
+    """(4, 4) L with ``L @ b = quat ⊗ b`` (Hamilton product, quaternions x, y, z, w).
+
+    Written out (not scipy ``Rotation``) because it is the *matrix* of the product: it
+    makes every transform of a message one matrix product (``./kr6 bench tf``)."""
     x, y, z, w = quat_xyzw
     return np.array([[w, -z, y, x], [z, w, -x, y], [-y, x, w, z], [-x, -y, -z, w]])
 

@@ -36,7 +36,7 @@ from kr6_description.robot_state import MAX_PUBLISH_FREQUENCY, RobotStateCore
 from kr6_description.ros import names, qos
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros.subscription_thread import RawSubscriptionThread
-from kr6_description.urdf import generate_urdf
+from kr6_description.urdf import robot_urdf
 
 
 #: Default ``batch_period`` (s): /tf lags /joint_states by at most this; at 250 Hz a
@@ -59,7 +59,7 @@ class RobotStatePublisher(Node):
         model = load_model(parameter_file) if parameter_file else default_model()
         tool = declare("tool", model.default_tool, "Tool whose TCP is tool0 in the default "
                        f"robot_description: {', '.join(sorted(model.tools))}")
-        urdf = declare("robot_description", generate_urdf(model, tool),
+        urdf = declare("robot_description", robot_urdf(model, tool),
                        "URDF of the robot (default: generated from parameter_file and tool)")
         self.core = RobotStateCore(
             urdf,
