@@ -35,9 +35,9 @@ PUBLISH_EVERY = 4
 #: and which /joint_states reach motion_server, differ).
 SAME_DEVIATION_TOL_M = 10e-6
 #: ... unless the host stalled motion_server beyond its window lead in one of the runs
-#: (the result says so): then the robot slowed down on the path there (see
-#: test_milling_program.STALLED_PATH_TOL_M).
-STALLED_PATH_TOL_M = 6e-3
+#: (the result says so): then the robot slowed down on the path there, within
+#: test_milling_program's path tolerance.
+STALLED_PATH_TOL_M = 1e-3
 #: Simulated duration of the program on either clock (s): the plan's, plus the settling.
 SAME_DURATION_TOL_S = 0.05
 #: Measured real-time factor against the one asked for (relative).
