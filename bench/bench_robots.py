@@ -12,7 +12,8 @@ motion_server, foxglove_bridge) and a recorder, every robot on a ROS domain of i
   the whole machine (``/proc/stat``, of ``nproc`` x 100 %) and of the stacks' processes,
   each sim's real-time factor (simulated over wall time between the ``/kr6/sim/status``
   messages before and after the program, by their stamps), missed physics steps (steps
-  run against simulated time), host stalls and worst step lag, the ``/joint_states`` rate this client received, the path
+  run against simulated time), host stalls and worst step lag, the ``/joint_states``
+  this client received per second of their stamps (a lost message lowers it), the path
   deviation each program reports and the recorder's drops.
 
 N = 1, measured in the same run, is the baseline: per N the CPU per robot and the
@@ -90,7 +91,7 @@ class Robot:
     motion: ActionClient
     #: (header stamp: sim_robot's wall clock at publication, s; values)
     status: list[tuple[float, dict[str, str]]] = field(default_factory=list)
-    states: list[float] = field(default_factory=list)   # receive times (monotonic s)
+    states: list[float] = field(default_factory=list)   # header stamps (s)
     last_velocity: float = 0.0
     windows: list[float] = field(default_factory=list)  # receive times (monotonic s)
 
@@ -135,7 +136,7 @@ def start_robot(index: int, log_dir: Path, tool: str, record: bool) -> Robot:
                   ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION))
 
     def on_state(msg: JointState) -> None:
-        robot.states.append(time.monotonic())
+        robot.states.append(time_to_seconds(msg.header.stamp))
         robot.last_velocity = float(np.abs(msg.velocity).max())
     node.create_subscription(JointState, names.JOINT_STATES, on_state, qos.STATE)
     node.create_subscription(
