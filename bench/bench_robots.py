@@ -42,15 +42,18 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_bringup_scripts.bag.cdr import header_stamp_ns
 from kr6_bringup_scripts.bringup import STACK
 from kr6_bringup_scripts.domain import DomainLease, lease_domain
 from kr6_bringup_scripts.processes import NodeProcess, node_command
 from kr6_bringup_scripts.program_runner import program_goal
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
+from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
 from kr6_kinematics.kinematics import Kinematics
@@ -91,12 +94,23 @@ class Robot:
     motion: ActionClient
     #: (header stamp: sim_robot's wall clock at publication, s; values)
     status: list[tuple[float, dict[str, str]]] = field(default_factory=list)
+    state_sub: object = None
     states: list[float] = field(default_factory=list)   # header stamps (s)
     last_velocity: float = 0.0
     windows: list[float] = field(default_factory=list)  # receive times (monotonic s)
 
     def spin_once(self) -> None:
         self.executor.spin_once(timeout_sec=0.0)
+        self.take_states()
+
+    def take_states(self) -> None:
+        """/joint_states polled as CDR bytes (as the recorder takes them: a callback per
+        message in this one client would lose messages of 4 robots on 2 cores)."""
+        taken = take_waiting(self.state_sub)
+        if taken:
+            self.states += [header_stamp_ns(data) * 1e-9 for data, _info in taken]
+            last = deserialize_message(taken[-1][0], JointState)
+            self.last_velocity = float(np.abs(last.velocity).max())
 
     def latest_status(self) -> dict[str, str]:
         return self.status[-1][1] if self.status else {}
@@ -135,10 +149,9 @@ def start_robot(index: int, log_dir: Path, tool: str, record: bool) -> Robot:
                   node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND),
                   ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION))
 
-    def on_state(msg: JointState) -> None:
-        robot.states.append(time_to_seconds(msg.header.stamp))
-        robot.last_velocity = float(np.abs(msg.velocity).max())
-    node.create_subscription(JointState, names.JOINT_STATES, on_state, qos.STATE)
+    robot.state_sub = node.create_subscription(
+        JointState, names.JOINT_STATES, lambda _data: None, qos.STATE_POLLED, raw=True,
+        callback_group=NotForTheExecutor())
     node.create_subscription(
         DiagnosticArray, names.SIM_STATUS,
         lambda m: robot.status.append((time_to_seconds(m.header.stamp),
@@ -342,8 +355,9 @@ def main() -> None:
         report(figures[-1], figures[0] if figures[0].n == 1 and n != 1 else None)
     holding = [f.n for f in figures if f.holds_real_time()]
     failing = [f.n for f in figures if not f.holds_real_time()]
-    print(f"\nholds real time up to N = {max(holding) if holding else 0}"
-          + (f"; stops at N = {min(failing)}" if failing else " (every N measured)"))
+    print(f"\nholds real time at N = {holding or 'none'}"
+          + (f"; stops at N = {min(failing)} (also failing: {failing})" if failing
+             else " (every N measured)"))
 
 
 if __name__ == "__main__":
