@@ -8,12 +8,14 @@ exactly N physics steps; ``real_time_factor`` paces the realtime clock.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -27,6 +29,7 @@ from kr6_interfaces.srv import StepSimulation
 from kr6_kinematics.program import load_program
 
 START_TIMEOUT_S = 30.0
+UP_TIMEOUT_S = 90.0
 PROGRAM_TIMEOUT_S = 180.0
 PHYSICS_DT = 1e-3
 PUBLISH_EVERY = 4
@@ -189,3 +192,34 @@ def test_real_time_factor_paces_the_realtime_clock(ros):
     rate = status.rate_over(ros, RTF_WINDOW_S)
     assert abs(rate - 0.5) <= 0.5 * RTF_TOL, (rate, proc.tail())
     assert proc.alive(), proc.tail()
+
+
+def test_up_on_lockstep_sim_time_steps_the_whole_stack(ros, tmp_path):
+    """``./kr6 up --sim-time lockstep``: ready by the step service; every node follows
+    /clock (use_sim_time), sim_robot's time starts at 0 and moves only when stepped."""
+    runs = tmp_path / "runs"
+
+    def bringup(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "kr6_bringup_scripts.bringup",
+                               "--runs-dir", str(runs), *args], env=ros.lease.env,
+                              capture_output=True, text=True, timeout=UP_TIMEOUT_S)
+    up = bringup("up", "--domain", str(ros.lease.domain_id), "--sim-time", "lockstep",
+                 "--only", "sim_robot,motion_server,kinematics_server")
+    try:
+        assert up.returncode == 0, up.stdout + up.stderr
+        for node in ("sim_robot", "motion_server", "kinematics_server"):
+            client = ros.node.create_client(GetParameters, f"/{node}/get_parameters")
+            res = call_service(ros.executor, client, GetParameters.Request(
+                names=["use_sim_time"]), 10.0)
+            assert res.values[0].bool_value, node
+        client = ros.node.create_client(StepSimulation, names.SIM_STEP,
+                                        qos_profile=qos.SERVICES)
+        first = call_service(ros.executor, client, StepSimulation.Request(steps=8), 10.0)
+        assert first.success and first.total_steps == 8, first.message
+        ros.spin_for(0.5)
+        again = call_service(ros.executor, client, StepSimulation.Request(steps=8), 10.0)
+        assert again.total_steps == 16, "simulated time stands still between steps"
+        assert abs(again.sim_time - 16 * PHYSICS_DT) < 1e-9
+    finally:
+        down = bringup("down")
+        assert down.returncode == 0, down.stdout + down.stderr
