@@ -143,7 +143,7 @@ def main() -> int:
     args = parser.parse_args()
     ok = True
     with bench_session() as s:
-        bridge = s.start_node("foxglove_bridge", ["-p", "port:=0"])
+        bridge = s.start("foxglove_bridge", ["-p", "port:=0"])
         url = bridge_url(bridge.log_path, START_TIMEOUT_S, bridge.alive)
         load = Publisher(s.node)
         load.start()

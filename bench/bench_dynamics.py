@@ -66,7 +66,7 @@ def _sim_run(session, clock: str, seconds: float, integrator: str | None = None,
     ros_args = ["-p", f"clock:={clock}"]
     if integrator:
         ros_args += ["-p", f"integrator:={integrator}"]
-    proc = session.start_node("sim_robot", ros_args)
+    proc = session.start("sim_robot", ros_args)
     step_s = 0.02 if batched else 0.05
     deadline = time.monotonic() + 30.0
     while not arrivals and time.monotonic() < deadline:
@@ -130,7 +130,7 @@ def main() -> None:
 
         print("\n== service round trip ==")
         session.start_script("trigger_server")
-        session.start_node("dynamics_server")
+        session.start("dynamics_server")
         trigger = session.latency(Trigger, "/kr6_bench/trigger", Trigger.Request(),
                                   SERVICE_CALLS)
         req = GetInverseDynamics.Request(position=[0.1] * 6, velocity=[0.2] * 6,

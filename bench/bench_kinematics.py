@@ -35,7 +35,7 @@ def main() -> None:
           "processes) ==")
     with bench_session() as session:
         session.start_script("trigger_server")
-        session.start_node("kinematics_server")
+        session.start("kinematics_server")
         session.start_script("canned_servers")
         fk_req = GetPositionFK.Request(robot_state=JointState(position=Q))
         fk_client = session.node.create_client(GetPositionFK, names.COMPUTE_FK)

@@ -76,7 +76,7 @@ def main() -> None:
     program = load_program()
     with bench_session() as session:
         node, executor = session.node, session.executor
-        procs = {n: session.start_node(n, ["-p", f"tool:={program.tool}"]
+        procs = {n: session.start(n, ["-p", f"tool:={program.tool}"]
                                        if n in ("motion_server", "robot_state_publisher")
                                        else None) for n in STACK}
         procs["bare rclpy node"] = session.start_script("bare_subscriber")

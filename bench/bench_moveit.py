@@ -53,7 +53,7 @@ def main() -> None:
          kr6_ik_req),
     ]
     with bench_session() as session:
-        session.start_node("kinematics_server")
+        session.start("kinematics_server")
         session.start_script("canned_servers")
         results = interleaved_latency(session, [run[1:] for run in runs], SERVICE_CALLS)
     for first in (0, 3):

@@ -175,7 +175,7 @@ def run_stack(seconds: float, workdir: Path) -> bool:
           f"publishing /joint_states at {STACK_JOINT_STATES_HZ:.0f} Hz) ==")
     ok = True
     with bench_session() as session:
-        procs = {n: session.start_node(n, ["-p", f"publish_rate:={STACK_JOINT_STATES_HZ}"]
+        procs = {n: session.start(n, ["-p", f"publish_rate:={STACK_JOINT_STATES_HZ}"]
                                        if n == "sim_robot" else None) for n in STACK}
         states: list = []
         sub = session.node.create_subscription(JointState, names.JOINT_STATES, states.append,

@@ -147,9 +147,9 @@ def _gaps(stamps: set[int]) -> int:
 
 def run_phase(session: BenchSession, name: str, sim_args: list[str], duration: float,
               bare: bool) -> Phase:
-    sim = session.start_node("sim_robot", sim_args)
+    sim = session.start("sim_robot", sim_args)
     second = (session.start_script("bare_subscriber", ["--threaded", names.JOINT_STATES])
-              if bare else session.start_node("robot_state_publisher"))
+              if bare else session.start("robot_state_publisher"))
     label = "bare_subscriber" if bare else "robot_state_publisher"
     try:
         return measure(session, name, {"sim_robot": sim, label: second}, duration,

@@ -12,13 +12,9 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 
-from kr6_bringup_scripts.domain import lease_domain
-from kr6_bringup_scripts.processes import NodeProcess, node_command
-from kr6_description.ros.client import call_service
+from kr6_bringup_scripts.processes import NodeProcess
+from kr6_bringup_scripts.session import StackSession
 
 WARMUP_CALLS = 50
 SERVER_TIMEOUT_S = 20.0
@@ -72,26 +68,13 @@ class Latency:
                 f"({len(self.samples)} calls, {len(self.samples) / self.samples.sum():.0f}/s)")
 
 
-@dataclass
-class BenchSession:
-    env: dict
-    log_dir: Path
-    node: Any
-    executor: SingleThreadedExecutor
-    processes: list
-
-    def start_node(self, name: str, ros_args: list[str] | None = None) -> NodeProcess:
-        proc = NodeProcess.start(name, node_command(name, ros_args), self.env, self.log_dir)
-        self.processes.append(proc)
-        return proc
+class BenchSession(StackSession):
+    """A benchmark's private stack (:class:`StackSession`) and its helper scripts."""
 
     def start_script(self, name: str, args: list[str] | None = None) -> NodeProcess:
         """Run ``bench/<name>.py`` (a helper of the benchmarks) as a process."""
         script = Path(__file__).with_name(f"{name}.py")
-        proc = NodeProcess.start(name, [sys.executable, str(script), *(args or [])],
-                                 self.env, self.log_dir)
-        self.processes.append(proc)
-        return proc
+        return self.start_command(name, [sys.executable, str(script), *(args or [])])
 
     def latency(self, srv_type: Any, srv_name: str, request: Any, calls: int) -> Latency:
         """``calls`` sequential calls (after a warm-up), each waited for by spin_once."""
@@ -99,7 +82,7 @@ class BenchSession:
         if not client.wait_for_service(timeout_sec=SERVER_TIMEOUT_S):
             raise RuntimeError(f"{srv_name} not available")
         for _ in range(WARMUP_CALLS):
-            call_service(self.executor, client, request, 2.0)
+            self.call(client, request, 2.0)
         samples = np.empty(calls)
         for k in range(calls):
             t0 = time.perf_counter()
@@ -114,24 +97,9 @@ class BenchSession:
 @contextmanager
 def bench_session() -> Iterator[BenchSession]:
     """Lease a domain, init rclpy on it; stop every started process at the end."""
-    lease = lease_domain()
-    lease.apply()
-    context = Context()
-    rclpy.init(context=context, domain_id=lease.domain_id)
-    node = rclpy.create_node("kr6_bench_client", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     log_dir = Path(tempfile.mkdtemp(prefix="kr6-bench-"))
-    session = BenchSession(lease.env, log_dir, node, executor, [])
-    try:
+    with BenchSession("kr6_bench_client", log_dir) as session:
         yield session
-    finally:
-        for proc in session.processes:
-            proc.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        lease.release()
 
 
 #: Joint offsets (rad) of the benchmarks' back-and-forth PTP program.

@@ -45,25 +45,20 @@ class NodeRecord:
 
 
 def _ready_checks(names: list[str], record_file: str | None):
-    """A probe node on the domain and one readiness predicate per node."""
-    import rclpy
+    """A probe session on the domain and one readiness predicate per node."""
     from rclpy.action import ActionClient
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from kr6_description.ros import names as wire
     from kr6_description.ros import qos
+    from kr6_description.ros.client import ClientSession
     from kr6_interfaces.action import ExecuteMotion
     from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("kr6_bringup_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    session = ClientSession("kr6_bringup_probe")
+    node = session.node
     seen = {"urdf": False, "joint_states": False, "bridge": False}
     node.create_subscription(String, wire.ROBOT_DESCRIPTION,
                              lambda _m: seen.__setitem__("urdf", True), qos.LATCHED)
@@ -74,7 +69,7 @@ def _ready_checks(names: list[str], record_file: str | None):
     pending: dict[str, tuple] = {}
 
     def service_answers(srv_type, srv_name: str) -> Callable[[], bool]:
-        client = node.create_client(srv_type, srv_name)
+        client = session.client(srv_type, srv_name)
 
         def check() -> bool:
             """Answered yet? A request unanswered for READY_RESEND_S is sent again (a
@@ -101,12 +96,7 @@ def _ready_checks(names: list[str], record_file: str | None):
         "kr6_record": lambda: record_file is not None and any(
             Path(record_file).parent.glob(Path(record_file).stem + "*")),
     }
-
-    def close() -> None:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return executor, {n: checks[n] for n in names}, close
+    return session, {n: checks[n] for n in names}
 
 
 def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
@@ -128,7 +118,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
     all_names = list(names) + (["kr6_record"] if record else [])
-    keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
+    keep_lease = lease.fds if lease is not None else ()
     procs: list[NodeProcess] = []
     t0 = time.monotonic()
     for name in all_names:
@@ -136,13 +126,13 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
         ros_args = [x for p in (params or {}).get(name, []) for x in ("-p", p)]
         procs.append(NodeProcess.start(name, node_command(name, ros_args, args), env, log_dir,
                                        detach=not foreground, pass_fds=keep_lease))
-    executor, checks, close = _ready_checks(all_names, record)
+    probe, checks = _ready_checks(all_names, record)
     records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
     failed: list[str] = []
     try:
         deadline = t0 + ready_timeout_s
         while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+            probe.executor.spin_once(timeout_sec=0.05)
             for proc in procs:
                 rec = records[proc.name]
                 if rec.ready_s is None and checks[proc.name]():
@@ -152,7 +142,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
                 break
         failed = [n for n, r in records.items() if r.ready_s is None]
     finally:
-        close()
+        probe.close()
     _write_state(run_dir, domain_id, list(records.values()), record)
     print_table(list(records.values()), domain_id)
     if failed:

@@ -21,16 +21,13 @@ import sys
 import time
 from typing import Any
 
-import rclpy
-from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node, NodeNameNonExistentError
 
 from kr6_bringup_scripts.bag.definitions import message_class
+from kr6_bringup_scripts.program_runner import ProgramOutcome, run_goal, run_program
 from kr6_description import default_model
 from kr6_description.ros import names, qos
-from kr6_description.ros.client import ServiceTimeoutError, call_service, spin_until
+from kr6_description.ros.client import ClientSession, ServiceTimeoutError
 
 DEFAULT_TIMEOUT_S = 5.0
 #: ``./kr6 topics``: the topic and node lists count as discovered once unchanged this long.
@@ -41,26 +38,6 @@ EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NO_ANSWER, EXIT_INTERRUPTED = 0, 1, 2, 3, 
 
 class UsageError(ValueError):
     """The command line is malformed (exit code :data:`EXIT_USAGE`); nothing was sent."""
-
-
-class Session:
-    """A short-lived client node with its own context and executor."""
-
-    def __init__(self, name: str = "kr6_cli") -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node: Node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def client(self, srv_type: Any, srv_name: str) -> Any:
-        """A client of ``srv_name`` on the project's service QoS."""
-        return self.node.create_client(srv_type, srv_name, qos_profile=qos.SERVICES)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _floats(values: list[str], count: int, what: str) -> list[float]:
@@ -102,18 +79,17 @@ def _check(response) -> int:
     return EXIT_OK
 
 
-def cmd_fk(s: Session, args: argparse.Namespace) -> int:
+def cmd_fk(s: ClientSession, args: argparse.Namespace) -> int:
     from kr6_interfaces.srv import GetPositionFK
     req = GetPositionFK.Request(fk_link_names=args.link or [],
                                 robot_state=_joint_state(_floats(args.q, 6, "fk")))
-    res = call_service(s.executor, s.client(GetPositionFK, names.COMPUTE_FK), req,
-                       args.timeout)
+    res = s.call(s.client(GetPositionFK, names.COMPUTE_FK), req, args.timeout)
     for link, pose in zip(res.fk_link_names, res.pose_stamped):
         print(f"{link:<10} {_fmt_pose(pose.pose)}")
     return _check(res)
 
 
-def cmd_ik(s: Session, args: argparse.Namespace) -> int:
+def cmd_ik(s: ClientSession, args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseStamped
     from kr6_interfaces.srv import GetPositionIK
     target = PoseStamped(pose=_pose(_floats(args.pose, 7, "ik")))
@@ -122,8 +98,7 @@ def cmd_ik(s: Session, args: argparse.Namespace) -> int:
                                 include_out_of_limits=args.all)
     if args.seed:
         req.seed_state = _joint_state(_floats(args.seed, 6, "--seed"))
-    res = call_service(s.executor, s.client(GetPositionIK, names.COMPUTE_IK), req,
-                       args.timeout)
+    res = s.call(s.client(GetPositionIK, names.COMPUTE_IK), req, args.timeout)
     rc = _check(res)
     if rc == 0:
         print("best: [" + ", ".join(f"{v:.6f}" for v in res.solution.position) + "] rad")
@@ -134,7 +109,7 @@ def cmd_ik(s: Session, args: argparse.Namespace) -> int:
     return rc
 
 
-def cmd_id(s: Session, args: argparse.Namespace) -> int:
+def cmd_id(s: ClientSession, args: argparse.Namespace) -> int:
     from kr6_interfaces.srv import GetInverseDynamics
     req = GetInverseDynamics.Request(
         position=_floats(args.q, 6, "id"),
@@ -142,8 +117,8 @@ def cmd_id(s: Session, args: argparse.Namespace) -> int:
         acceleration=_floats(args.acceleration, 6, "--acceleration") if args.acceleration
         else [],
         gravity=_floats(args.gravity, 3, "--gravity") if args.gravity else [])
-    res = call_service(s.executor, s.client(GetInverseDynamics, names.COMPUTE_INVERSE_DYNAMICS),
-                       req, args.timeout)
+    res = s.call(s.client(GetInverseDynamics, names.COMPUTE_INVERSE_DYNAMICS), req,
+                 args.timeout)
     rc = _check(res)
     if rc == 0:
         for label, values in (("effort", res.effort), ("gravity", res.gravity_effort),
@@ -153,12 +128,18 @@ def cmd_id(s: Session, args: argparse.Namespace) -> int:
     return rc
 
 
-def cmd_move(s: Session, args: argparse.Namespace) -> int:
+def _motion_exit_code(outcome: ProgramOutcome) -> int:
+    from kr6_interfaces.msg import ErrorCodes
+    if outcome.error_code == ErrorCodes.TIMED_OUT:
+        return EXIT_NO_ANSWER
+    return EXIT_OK if outcome.ok else EXIT_ERROR
+
+
+def cmd_move(s: ClientSession, args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseStamped
     from kr6_interfaces.action import ExecuteMotion
-    from kr6_interfaces.msg import ErrorCodes, MotionSegment
+    from kr6_interfaces.msg import MotionSegment
     if args.kind == "program":
-        from kr6_bringup_scripts.program_runner import run_program
         from kr6_kinematics.program import ProgramError, load_program
         try:
             program = load_program(args.values[0] if args.values else None)
@@ -166,14 +147,12 @@ def cmd_move(s: Session, args: argparse.Namespace) -> int:
             raise UsageError(f"move program: {exc}") from None
         outcome = run_program(s.node, s.executor, program, args.motion_timeout)
         print(f"{program.name}: error_code {outcome.error_code}: {outcome.message}")
-        if outcome.error_code == ErrorCodes.TIMED_OUT:
-            return EXIT_NO_ANSWER
-        return EXIT_OK if outcome.ok else EXIT_ERROR
+        return _motion_exit_code(outcome)
     if args.kind == "pose":
         pub = s.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
         msg = PoseStamped(pose=_pose(_floats(args.values, 7, "move pose")))
         msg.header.frame_id = "base_link"
-        if not spin_until(s.executor, lambda: pub.get_subscription_count() > 0, args.timeout):
+        if not s.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
             print(f"no subscriber on {names.GOAL_POSE}", file=sys.stderr)
             return EXIT_NO_ANSWER
         pub.publish(msg)
@@ -188,26 +167,13 @@ def cmd_move(s: Session, args: argparse.Namespace) -> int:
         seg.type = MotionSegment.LIN
         seg.pose = _pose(_floats(args.values, 7, "move lin"))
     seg.velocity_scaling = seg.acceleration_scaling = args.scaling
-    client = ActionClient(s.node, ExecuteMotion, names.EXECUTE_MOTION)
-    if not spin_until(s.executor, client.server_is_ready, args.timeout):
-        print(f"{names.EXECUTE_MOTION} not available", file=sys.stderr)
-        return EXIT_NO_ANSWER
-    goal_future = client.send_goal_async(ExecuteMotion.Goal(segments=[seg]))
-    if not spin_until(s.executor, goal_future.done, args.timeout):
-        print(f"{names.EXECUTE_MOTION}: no answer to the goal", file=sys.stderr)
-        return EXIT_NO_ANSWER
-    handle = goal_future.result()
-    if not handle.accepted:
-        print("goal rejected", file=sys.stderr)
-        return EXIT_ERROR
-    result_future = handle.get_result_async()
-    if not spin_until(s.executor, result_future.done, args.motion_timeout):
-        print("motion did not finish in time", file=sys.stderr)
-        return EXIT_NO_ANSWER
-    result = result_future.result().result
-    print(f"error_code {result.error_code.val}: {result.message}; duration "
-          f"{result.duration:.3f} s, max path deviation {result.max_path_deviation * 1e3:.3f} mm")
-    return EXIT_OK if result.error_code.val == ErrorCodes.SUCCESS else EXIT_ERROR
+    outcome = run_goal(s.node, s.executor, ExecuteMotion.Goal(segments=[seg]),
+                       args.motion_timeout, args.timeout)
+    print(f"error_code {outcome.error_code}: {outcome.message}; duration "
+          f"{outcome.duration:.3f} s, max path deviation "
+          f"{outcome.max_path_deviation * 1e3:.3f} mm",
+          file=sys.stdout if outcome.ok else sys.stderr)
+    return _motion_exit_code(outcome)
 
 
 def message_to_dict(msg: Any) -> Any:
@@ -230,7 +196,7 @@ def _has_endpoints(node: Node, name: str, namespace: str) -> bool:
     return any(topic == "/rosout" for topic, _ in publishers)
 
 
-def discover_topics(s: Session, timeout_s: float,
+def discover_topics(s: ClientSession, timeout_s: float,
                     settle_s: float = DISCOVERY_SETTLE_S) -> dict[str, list[str]] | None:
     """Topic name -> types once discovery has settled; None if no other node is seen
     within ``timeout_s``.
@@ -259,7 +225,7 @@ def discover_topics(s: Session, timeout_s: float,
         s.executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - now)))
 
 
-def cmd_topics(s: Session, args: argparse.Namespace) -> int:
+def cmd_topics(s: ClientSession, args: argparse.Namespace) -> int:
     topics = discover_topics(s, args.timeout)
     if topics is None:
         print(f"kr6: no other node seen within {args.timeout:.1f} s (is the stack up? "
@@ -277,7 +243,7 @@ def cmd_topics(s: Session, args: argparse.Namespace) -> int:
     latched = args.topic in (names.ROBOT_DESCRIPTION, names.TF_STATIC)
     s.node.create_subscription(message_class(topics[args.topic][0]), args.topic,
                                received.append, qos.LATCHED if latched else qos.STATE)
-    spin_until(s.executor, lambda: len(received) >= args.count, args.timeout)
+    s.spin_until(lambda: len(received) >= args.count, args.timeout)
     for msg in received[:args.count]:
         print(message_to_dict(msg))
         print("---")
@@ -336,7 +302,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    session = Session()
+    session = ClientSession("kr6_cli")
     try:
         return COMMANDS[args.command](session, args)
     except UsageError as exc:

@@ -126,10 +126,10 @@ def run_demo(runs_dir: Path) -> int:
     from geometry_msgs.msg import PoseStamped
 
     from kr6_bringup_scripts.bag.tools import bag_info
-    from kr6_bringup_scripts.cli import Session
     from kr6_bringup_scripts.plots import plot_bag
     from kr6_bringup_scripts.program_runner import run_program
     from kr6_description.ros import names, qos
+    from kr6_description.ros.client import ClientSession
     from kr6_kinematics.program import load_program
 
     started = time.monotonic()
@@ -151,7 +151,7 @@ def run_demo(runs_dir: Path) -> int:
             bringup.down(run_dir)
             print("demo: the stack did not come up", file=sys.stderr)
             return 1
-        session = Session("kr6_demo_client")
+        session = ClientSession("kr6_demo_client")
         try:
             goal_pub = session.node.create_publisher(PoseStamped, names.GOAL_POSE,
                                                      qos.COMMAND)

@@ -48,6 +48,13 @@ class DomainLease:
         """The environment to start node processes with."""
         return ros_environment(self.domain_id)
 
+    @property
+    def fds(self) -> tuple[int, ...]:
+        """File descriptors a child process inherits (``pass_fds``) to hold the lease
+        while it runs, also after this process has exited (:meth:`release` ends the
+        lease for all holders); () once released."""
+        return () if self._lock is None else (self._lock.fileno(),)
+
     def apply(self) -> None:
         """Put this process on the leased domain (before ``rclpy.init``)."""
         os.environ.update({k: v for k, v in self.env.items()

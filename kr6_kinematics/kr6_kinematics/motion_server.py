@@ -56,16 +56,15 @@ from kr6_description.ros.node_main import node_sleep, run_node
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
-                                             path_msg, point_to_array, time_to_seconds,
-                                             trajectory_cdr)
+                                             path_msg, time_to_seconds, trajectory_cdr)
 from kr6_description.ros.memory import release_free_memory
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
-from kr6_interfaces.msg import MotionSegment as MotionSegmentMsg
 from kr6_kinematics.collision import SelfCollisionChecker
 from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.motion import (MotionPlan, MotionPlanner, MotionPlanningError,
-                                   MotionSegment, SegmentType)
+                                   MotionSegment)
+from kr6_kinematics.motion_msgs import segment_from_msg
 from kr6_kinematics.motion_types import deviation_from_paths
 from kr6_kinematics.plan_stream import PlanStream
 
@@ -97,32 +96,6 @@ RESULT_TIMEOUT_S = 10.0
 #: A measured start state up to this far outside a joint limit (rad, the end stops'
 #: band: 0.5 deg) is planned from the limit (the controller brings the robot back).
 START_LIMIT_BAND = math.radians(0.5)
-
-
-def segment_from_msg(msg: MotionSegmentMsg, k: int) -> MotionSegment:
-    """The core's MotionSegment of a kr6_interfaces/MotionSegment (INVALID_GOAL if bad)."""
-    try:
-        kind = SegmentType(msg.type)
-    except ValueError:
-        raise MotionPlanningError("INVALID_GOAL", f"segment {k}: unknown type {msg.type} "
-                                  f"(PTP=0, LIN=1, CIRC=2)", k) from None
-    try:
-        joint_target = None
-        if kind == SegmentType.PTP and len(msg.joint_target) > 0:
-            joint_target = np.array(msg.joint_target, dtype=float)
-            if joint_target.shape != (6,) or not np.isfinite(joint_target).all():
-                raise MessageConversionError("joint_target", "expected 6 finite values")
-        X_BT = (None if joint_target is not None
-                else matrix_from_pose(msg.pose, field=f"segments[{k}].pose"))
-        p_via = (point_to_array(msg.via.position, f"segments[{k}].via")
-                 if kind == SegmentType.CIRC else None)
-    except MessageConversionError as exc:
-        raise MotionPlanningError("INVALID_GOAL", f"segment {k}: {exc}", k) from None
-    return MotionSegment(kind, X_BT=X_BT, joint_target=joint_target, p_via=p_via,
-                         velocity_scaling=msg.velocity_scaling,
-                         acceleration_scaling=msg.acceleration_scaling,
-                         cartesian_velocity=msg.cartesian_velocity,
-                         blend_radius=msg.blend_radius)
 
 
 @dataclass

@@ -6,18 +6,11 @@ import subprocess
 import sys
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-
-from kr6_bringup_scripts.domain import DomainLease, lease_domain
-from kr6_bringup_scripts.processes import NodeProcess, node_command
-from kr6_description.ros.client import spin_until
+from kr6_bringup_scripts.processes import NodeProcess
+from kr6_bringup_scripts.session import StackSession
 
 #: Upper bound for a node process to come up (spawn → endpoints ready is 1-2 s here).
 NODE_START_TIMEOUT_S = 20.0
@@ -25,27 +18,8 @@ NODE_START_TIMEOUT_S = 20.0
 CLI_TIMEOUT_S = 120.0
 
 
-@dataclass
-class RosTestSession:
+class RosTestSession(StackSession):
     """A leased domain, the nodes started on it and a client node in this process."""
-
-    lease: DomainLease
-    log_dir: Path
-    context: Context
-    node: Node
-    executor: SingleThreadedExecutor
-    processes: list[NodeProcess] = field(default_factory=list)
-
-    def start(self, name: str, ros_args: list[str] | None = None,
-              args: list[str] | None = None) -> NodeProcess:
-        """Start a workspace node as its own process on the session's domain."""
-        proc = NodeProcess.start(name, node_command(name, ros_args, args), self.lease.env,
-                                 self.log_dir)
-        self.processes.append(proc)
-        return proc
-
-    def spin_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        return spin_until(self.executor, predicate, timeout_s)
 
     def wait_for_service(self, client: Any, proc: NodeProcess | None = None,
                          timeout_s: float = NODE_START_TIMEOUT_S) -> None:
@@ -58,12 +32,7 @@ class RosTestSession:
 
     def run_cli(self, *args: str) -> tuple[subprocess.CompletedProcess, float]:
         """Run ``./kr6 ARGS`` (the CLI clients) on the session's domain; (result, seconds)."""
-        return run_cli(self.lease.env, *args)
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=min(0.01, deadline - time.monotonic()))
+        return run_cli(self.env, *args)
 
 
 def run_cli(env: dict[str, str], *args: str) -> tuple[subprocess.CompletedProcess, float]:
@@ -78,20 +47,5 @@ def run_cli(env: dict[str, str], *args: str) -> tuple[subprocess.CompletedProces
 @contextmanager
 def ros_test_session(log_dir: Path, name: str = "kr6_test_client") -> Iterator[RosTestSession]:
     """Lease a domain, init rclpy on it, yield the session; always clean everything up."""
-    lease = lease_domain()
-    lease.apply()
-    context = Context()
-    rclpy.init(context=context, domain_id=lease.domain_id)
-    node = rclpy.create_node(name, context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    session = RosTestSession(lease, log_dir, context, node, executor)
-    try:
+    with RosTestSession(name, log_dir) as session:
         yield session
-    finally:
-        for proc in reversed(session.processes):
-            proc.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        lease.release()

@@ -41,6 +41,10 @@ def _usage_errors_then_no_answer(env: dict[str, str]) -> None:
             args, seconds, slowest_usage_error)
         assert seconds >= NO_SERVER_TIMEOUT_S
 
+    result, seconds = run_cli(env, "move", "ptp", *Q_ZERO, "--timeout", str(NO_SERVER_TIMEOUT_S))
+    assert result.returncode == EXIT_NO_ANSWER and "not available" in result.stderr, result
+    assert seconds < slowest_usage_error + NO_SERVER_TIMEOUT_S + NO_SERVER_SLACK_S, seconds
+
     result, _ = run_cli(env, "topics", "--timeout", "1")
     assert result.returncode == EXIT_NO_ANSWER and "no other node" in result.stderr
 

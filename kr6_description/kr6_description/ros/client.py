@@ -1,4 +1,4 @@
-"""Bounded ROS waits for clients: service calls with timeout and resend, graph waits.
+"""Clients of the stack: one client session, bounded service calls with resend, graph waits.
 
 ``spin_until_future_complete`` of rclpy 7.1.6 grows slower with every call (see
 ROS_ON_PIP.md), so everything here spins the executor with ``spin_once`` instead.
@@ -9,10 +9,14 @@ from __future__ import annotations
 import time
 from typing import Any, Callable
 
+import rclpy
 from rclpy.client import Client
-from rclpy.executors import Executor
+from rclpy.context import Context
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+
+from kr6_description.ros import qos
 
 
 class ServiceTimeoutError(TimeoutError):
@@ -31,9 +35,59 @@ def spin_until(executor: Executor, predicate: Callable[[], bool], timeout_s: flo
     return True
 
 
-def wait_for_service(client: Client, timeout_s: float) -> bool:
-    """Bounded wait for a service server to appear."""
-    return client.wait_for_service(timeout_sec=timeout_s)
+class ClientSession:
+    """A client node of the stack with its own context and executor, in this process.
+
+    The one session of every tool that talks to the stack (the CLI, bring-up, the
+    benchmarks, the system tests). ``domain_id`` None: the environment's
+    ``ROS_DOMAIN_ID``. Close it (or use it as a context manager) to shut its context down.
+    """
+
+    def __init__(self, name: str, domain_id: int | None = None) -> None:
+        self._closed = False
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        try:
+            self.node: Node = rclpy.create_node(name, context=self.context)
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+
+    def client(self, srv_type: Any, srv_name: str) -> Client:
+        """A client of ``srv_name`` on the project's service QoS."""
+        return self.node.create_client(srv_type, srv_name, qos_profile=qos.SERVICES)
+
+    def call(self, client: Client, request: Any, timeout_s: float = 5.0,
+             attempts: int = 3) -> Any:
+        """:func:`call_service` on this session's executor."""
+        return call_service(self.executor, client, request, timeout_s, attempts)
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Spin until ``predicate()`` holds or ``timeout_s`` passes (:func:`spin_until`)."""
+        return spin_until(self.executor, predicate, timeout_s)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin (handle callbacks) for ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while (remaining := deadline - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=min(0.01, remaining))
+
+    def close(self) -> None:
+        """Shut down the executor, the node and the context; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "ClientSession":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def call_service(executor: Executor, client: Client, request: Any, timeout_s: float = 5.0,
@@ -93,9 +147,3 @@ def wait_for_subscribers(node: Node, publisher: Publisher, timeout_s: float,
             return False
         time.sleep(0.01)
     return True
-
-
-def wait_for_topic_publishers(node: Node, executor: Executor, topic: str,
-                              timeout_s: float) -> bool:
-    """Bounded wait until ``topic`` has at least one publisher."""
-    return spin_until(executor, lambda: node.count_publishers(topic) > 0, timeout_s, 0.05)
