@@ -380,13 +380,13 @@ def reindex(path: str | Path) -> Path:
         raise BagError(f"{directory} is not a directory")
     files = find_bag_files(directory)
     infos, topics = [], {}
-    compressions = set()
     for file in files:
-        info, specs, compression, _complete, _lib, _profile = file_info(file)
+        info, specs, _compression, _complete, _lib, _profile = file_info(file)
         infos.append(info)
-        compressions.add(compression)
         for name, spec in specs.items():
             topics.setdefault(name, spec)
+    # compression_format is rosbag2's own file/message compression (none here), not the
+    # MCAP chunk compression
     metadata = rosbag2_metadata(infos, topics, "")
     out = directory / "metadata.yaml"
     out.write_text(dump_yaml({"rosbag2_bagfile_information": metadata}), encoding="utf-8")

@@ -31,10 +31,9 @@ STATE_CONSUMER = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
 
-#: Command streams to the robot (/kr6/joint_setpoint, /kr6/effort_command, goal poses).
-COMMAND = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+#: Command streams to the robot (joint_trajectory_controller/joint_trajectory,
+#: /kr6/effort_command, goal poses): the profile of :data:`STATE`.
+COMMAND = STATE
 
 #: Command subscriptions of a lock-step sim_robot: every command is a step, so a burst
 #: (a replay catching up after a host stall) must queue whole, not overwrite.
