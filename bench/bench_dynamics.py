@@ -44,7 +44,7 @@ def _sim_run(session, clock: str, seconds: float, integrator: str | None = None,
     def on_status(msg: DiagnosticArray) -> None:
         status.update({kv.key: kv.value for kv in msg.status[0].values})
     node = session.node
-    subs = [node.create_subscription(DiagnosticArray, "/kr6/sim/status", on_status, qos.STATE)]
+    subs = [node.create_subscription(DiagnosticArray, names.SIM_STATUS, on_status, qos.STATE)]
     if batched:
         raw = node.create_subscription(JointState, names.JOINT_STATES, lambda _m: None,
                                        qos.RECORDER, raw=True,

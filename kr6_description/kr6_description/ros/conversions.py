@@ -155,13 +155,19 @@ def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def seconds_to_time(seconds: float) -> Time:
-    """Float seconds (>= 0) as builtin_interfaces/Time."""
+def _sec_nanosec(seconds: float) -> tuple[int, int]:
+    """Whole seconds (floor) and nanoseconds in [0, 1e9) of float seconds."""
     sec = math.floor(seconds)
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nanosec)
+    return int(sec), nanosec
+
+
+def seconds_to_time(seconds: float) -> Time:
+    """Float seconds (>= 0) as builtin_interfaces/Time."""
+    sec, nanosec = _sec_nanosec(seconds)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def duration_to_seconds(duration: Duration) -> float:
@@ -171,11 +177,8 @@ def duration_to_seconds(duration: Duration) -> float:
 
 def seconds_to_duration(seconds: float) -> Duration:
     """Float seconds as builtin_interfaces/Duration (nanosec in [0, 1e9))."""
-    sec = math.floor(seconds)
-    nanosec = int(round((seconds - sec) * 1e9))
-    if nanosec >= 1_000_000_000:
-        sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Duration(sec=int(sec), nanosec=nanosec)
+    sec, nanosec = _sec_nanosec(seconds)
+    return Duration(sec=sec, nanosec=nanosec)
 
 
 def trajectory_fields(msg: JointTrajectory) -> tuple[list[str], float, list[float],
@@ -192,25 +195,32 @@ def trajectory_fields(msg: JointTrajectory) -> tuple[list[str], float, list[floa
             [p.accelerations for p in points], [p.effort for p in points])
 
 
+def _trajectory_arrays(t: np.ndarray, q: np.ndarray, v: np.ndarray | None,
+                       a: np.ndarray | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(N,) times (s) and the (N, n) q, v, a of a trajectory's points ((N, 0) if not given)."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    return t, [np.asarray(x, dtype=float).reshape(len(t), -1) if x is not None and len(t)
+               else np.empty((len(t), 0)) for x in (q, v, a)]
+
+
+def _header_stamp(stamp: float) -> Time:
+    """A trajectory's header stamp: ``stamp`` (s), or zero ("start now") if not > 0."""
+    return seconds_to_time(stamp) if stamp > 0.0 else Time()
+
+
 def trajectory_msg(joint_names: Sequence[str], stamp: float, t: np.ndarray,
                    q: np.ndarray, v: np.ndarray | None = None,
                    a: np.ndarray | None = None, frame_id: str = "") -> JointTrajectory:
     """A JointTrajectory from (N,) times from ``stamp`` (s) and (N, 6) q, v, a."""
     msg = JointTrajectory(joint_names=list(joint_names))
-    msg.header.stamp = seconds_to_time(stamp) if stamp > 0.0 else Time()
+    msg.header.stamp = _header_stamp(stamp)
     msg.header.frame_id = frame_id
-    q_rows = np.asarray(q, dtype=float).tolist()
-    v_rows = None if v is None else np.asarray(v, dtype=float).tolist()
-    a_rows = None if a is None else np.asarray(a, dtype=float).tolist()
-    points = []
-    for k, tk in enumerate(np.asarray(t, dtype=float).tolist()):
-        point = JointTrajectoryPoint(positions=q_rows[k], time_from_start=seconds_to_duration(tk))
-        if v_rows is not None:
-            point.velocities = v_rows[k]
-        if a_rows is not None:
-            point.accelerations = a_rows[k]
-        points.append(point)
-    msg.points = points
+    t, arrays = _trajectory_arrays(t, q, v, a)
+    q_rows, v_rows, a_rows = (x.tolist() for x in arrays)
+    msg.points = [JointTrajectoryPoint(positions=q_rows[k], velocities=v_rows[k],
+                                       accelerations=a_rows[k],
+                                       time_from_start=seconds_to_duration(tk))
+                  for k, tk in enumerate(t.tolist())]
     return msg
 
 
@@ -231,9 +241,8 @@ def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
     and about 18 us per point (a 5,000-segment program can have 200,000 points or more;
     ``bench/bench_memory.py``).
     """
-    t = np.asarray(t, dtype=float).reshape(-1)
-    arrays = [np.asarray(x, dtype="<f8").reshape(len(t), -1) if x is not None and len(t)
-              else np.empty((len(t), 0)) for x in (q, v, a, None)]
+    t, arrays = _trajectory_arrays(t, q, v, a)
+    arrays.append(np.empty((len(t), 0)))        # no efforts
     buf = bytearray(CDR_LE_HEADER)
 
     def pad(n: int) -> None:
@@ -243,7 +252,7 @@ def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
         data = text.encode()
         pad(4)
         buf.extend(struct.pack("<I", len(data) + 1) + data + b"\0")
-    header = seconds_to_time(stamp) if stamp > 0.0 else Time()
+    header = _header_stamp(stamp)
     buf.extend(struct.pack("<iI", header.sec, header.nanosec))
     string(frame_id)
     pad(4)

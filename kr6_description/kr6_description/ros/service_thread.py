@@ -72,16 +72,50 @@ def take_waiting(subscription: Any, limit: int = 100_000) -> list[tuple[bytes, d
     return taken
 
 
-class ServiceThread:
-    """Services of ``node`` served by a dedicated thread (create them, then :meth:`start`)."""
+class WaitThread:
+    """A thread of ``node`` waiting on entities of its own (a :class:`NotForTheExecutor`
+    group, :attr:`_group`) and the wake-up guard condition :attr:`_wake`; subclasses
+    create their entities in that group and implement :meth:`_run`, which runs while
+    :attr:`_running` holds."""
 
-    def __init__(self, node: Node, name: str = "services") -> None:
+    def __init__(self, node: Node, name: str) -> None:
         self._node = node
         self._group = NotForTheExecutor()
-        self._services: list[tuple[Service, Callable[[Any, Any], Any]]] = []
         self._wake = node.create_guard_condition(lambda: None, callback_group=self._group)
         self._running = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    @property
+    def alive(self) -> bool:
+        """True while the thread runs."""
+        return self._thread.is_alive()
+
+    def start(self) -> None:
+        self._running = True
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread (bounded wait); its entities stay until the node is destroyed."""
+        if not self._running:
+            return
+        self._running = False
+        try:
+            self._wake.trigger()
+        except InvalidHandle:
+            pass
+        if self._thread.is_alive():
+            self._thread.join(timeout=JOIN_TIMEOUT_S)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+
+class ServiceThread(WaitThread):
+    """Services of ``node`` served by a dedicated thread (create them, then :meth:`start`)."""
+
+    def __init__(self, node: Node, name: str = "services") -> None:
+        super().__init__(node, name)
+        self._services: list[tuple[Service, Callable[[Any, Any], Any]]] = []
 
     def create_service(self, srv_type: Any, srv_name: str,
                        callback: Callable[[Any, Any], Any],
@@ -94,27 +128,6 @@ class ServiceThread:
                                             callback_group=self._group)
         self._services.append((service, callback))
         return service
-
-    @property
-    def alive(self) -> bool:
-        """True while the serving thread runs."""
-        return self._thread.is_alive()
-
-    def start(self) -> None:
-        self._running = True
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop the thread (bounded wait); the services stay until the node is destroyed."""
-        if not self._running:
-            return
-        self._running = False
-        try:
-            self._wake.trigger()
-        except InvalidHandle:
-            pass
-        if self._thread.is_alive():
-            self._thread.join(timeout=JOIN_TIMEOUT_S)
 
     # -- the loop ------------------------------------------------------------------------
 

@@ -21,13 +21,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
-from kr6_description.ros.service_thread import JOIN_TIMEOUT_S, WAIT_SLICE_S, NotForTheExecutor
+from kr6_description.ros.service_thread import WAIT_SLICE_S, WaitThread
 
 #: Callback errors logged in full before only every 1000th is.
 LOGGED_ERRORS = 5
 
 
-class RawSubscriptionThread:
+class RawSubscriptionThread(WaitThread):
     """``callback(data: bytes)`` for every message of ``topic``, from a dedicated thread."""
 
     def __init__(self, node: Node, msg_type: Any, topic: str,
@@ -35,35 +35,19 @@ class RawSubscriptionThread:
                  name: str = "subscription",
                  qos_overriding_options: QoSOverridingOptions | None = None,
                  min_period_s: float = 0.0) -> None:
-        self._node = node
+        super().__init__(node, name)
         self._min_period_s = min_period_s
         self._stopped = threading.Event()
         self._callback = callback
-        self._group = NotForTheExecutor()
         self.subscription = node.create_subscription(
             msg_type, topic, _never_called, qos_profile, callback_group=self._group, raw=True,
             qos_overriding_options=qos_overriding_options)
-        self._wake = node.create_guard_condition(lambda: None, callback_group=self._group)
-        self._running = False
         self.errors = 0
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-
-    def start(self) -> None:
-        self._running = True
-        self._thread.start()
 
     def stop(self) -> None:
         """Stop the thread (bounded wait); the subscription stays until the node goes."""
-        if not self._running:
-            return
-        self._running = False
-        self._stopped.set()
-        try:
-            self._wake.trigger()
-        except InvalidHandle:
-            pass
-        if self._thread.is_alive():
-            self._thread.join(timeout=JOIN_TIMEOUT_S)
+        self._stopped.set()             # ends a wait for the minimum period at once
+        super().stop()
 
     def _run(self) -> None:
         context = self._node.context
