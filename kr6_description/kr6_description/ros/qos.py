@@ -4,6 +4,14 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from kr6_description.ros import names
 
+
+def _reliable_volatile(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth`` (a profile of its own for each use)."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 #: /robot_description (and /tf_static): latched, the last value for late joiners.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
@@ -15,21 +23,15 @@ TF_STATIC = LATCHED
 #: /tf: tf2_ros's DynamicBroadcasterQoS (reliable, volatile), but depth 1000 instead of
 #: 100: /tf comes at the /joint_states rate (1 kHz, or the fast sim's ~10 kHz), and a
 #: reliable keep-last writer drops what a stalled reader has not acknowledged in time.
-TF = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                reliability=ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.VOLATILE)
+TF = _reliable_volatile(1000)
 
 #: /joint_states and other state streams (reliable; a late sample is still useful).
-STATE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                   reliability=ReliabilityPolicy.RELIABLE,
-                   durability=DurabilityPolicy.VOLATILE)
+STATE = _reliable_volatile(100)
 
 #: Subscriptions that must see every state message (robot_state_publisher's
 #: /joint_states: a /tf for each): deep, so that host stalls and the fast sim's bursts
 #: queue whole.
-STATE_CONSUMER = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.VOLATILE)
+STATE_CONSUMER = _reliable_volatile(1000)
 
 #: Command streams to the robot (joint_trajectory_controller/joint_trajectory,
 #: /kr6/effort_command, goal poses): the profile of :data:`STATE`.
@@ -37,16 +39,12 @@ COMMAND = STATE
 
 #: Command subscriptions of a lock-step sim_robot: every command is a step, so a burst
 #: (a replay catching up after a host stall) must queue whole, not overwrite.
-LOCKSTEP_COMMAND = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
+LOCKSTEP_COMMAND = _reliable_volatile(1000)
 
 #: Subscriptions of the recorder: deep queues so host stalls of 20-90 ms drop nothing
 #: at 1 kHz (the default depth 10 loses 3-10 %).
 RECORDER_DEPTH = 1000
-RECORDER = QoSProfile(depth=RECORDER_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+RECORDER = _reliable_volatile(RECORDER_DEPTH)
 
 #: /clock of the simulated robot in lock-step mode.
 CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
@@ -55,18 +53,14 @@ CLOCK = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 
 #: /joint_states taken by polling (motion_server drains it every window period while a
 #: motion runs): deep enough for 4 s at 250 Hz, so that a host stall loses nothing.
-STATE_POLLED = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+STATE_POLLED = _reliable_volatile(1000)
 
 #: Services (both ends: the server's request queue and response writer, a client's
 #: request writer and response queue). The default depth 10 silently drops requests
 #: of a burst: one client with 1,000 requests in flight at once must get 1,000 answers
 #: (test_service_burst.py), so the queues hold twice that.
 SERVICE_DEPTH = 2000
-SERVICES = QoSProfile(depth=SERVICE_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+SERVICES = _reliable_volatile(SERVICE_DEPTH)
 
 #: The profile each topic of ``names.TOPIC_TYPES`` is published with (a subscriber that
 #: must be in place before the publishers, such as the recorder, subscribes to match).
