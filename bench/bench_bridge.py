@@ -27,11 +27,10 @@ from geometry_msgs.msg import TransformStamped
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
-from bench_recorder import cpu_seconds
 from kr6_bringup_scripts.bag.cdr import header_stamp_ns
 from kr6_description.ros import names, qos
 from kr6_system_tests.foxglove_client import FoxgloveClient, Received, bridge_url
-from ros_bench import bench_session, verdict
+from ros_bench import bench_session, cpu_seconds, verdict
 
 RATE_HZ = 250.0
 TOPICS = (names.JOINT_STATES, names.TF)
