@@ -31,7 +31,7 @@ from kr6_description.ros.client import ClientSession, ServiceTimeoutError
 
 DEFAULT_TIMEOUT_S = 5.0
 #: ``./kr6 topics``: the topic and node lists count as discovered once unchanged this long.
-DISCOVERY_SETTLE_S = 1.0
+DISCOVERY_SETTLE_S = 1.5
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NO_ANSWER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -203,22 +203,27 @@ def discover_topics(s: ClientSession, timeout_s: float,
 
     Settled: other nodes are seen, each with its endpoints (its ``/rosout`` publisher
     at least), and neither the node list nor the topic list has changed for
-    ``settle_s`` (discovery of a running stack takes 0.1-2 s); bounded by ``timeout_s``.
+    ``settle_s`` (discovery of a running stack takes 0.1-2 s), or for as long as the
+    lists kept changing after the first node was seen, if longer (a loaded host
+    announces endpoints over seconds); bounded by ``timeout_s``.
     """
     own = (s.node.get_name(), s.node.get_namespace())
     deadline = time.monotonic() + timeout_s
     seen: tuple = ()
     changed = time.monotonic()
+    first_seen: float | None = None
     while True:
         others = sorted(n for n in s.node.get_node_names_and_namespaces() if n != own)
         topics = tuple(sorted((t, tuple(types)) for t, types in
                               s.node.get_topic_names_and_types()))
         now = time.monotonic()
+        if others and first_seen is None:
+            first_seen = now
         if (others, topics) != seen:
             seen, changed = (others, topics), now
         complete = bool(others) and all(_has_endpoints(s.node, name, ns)
                                         for name, ns in others)
-        if complete and now - changed >= settle_s:
+        if complete and now - changed >= max(settle_s, changed - first_seen):
             return {t: list(types) for t, types in topics}
         if now >= deadline:
             return {t: list(types) for t, types in topics} if others else None
