@@ -76,26 +76,21 @@ class NodeRecord:
 
 
 def _ready_checks(names: list[str], record_file: str | None, lockstep: bool = False):
-    """A probe node on the domain and one readiness predicate per node (a lock-step
+    """A probe session on the domain and one readiness predicate per node (a lock-step
     sim_robot publishes only when stepped: its step service answers instead)."""
-    import rclpy
     from rclpy.action import ActionClient
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from kr6_description.ros import names as wire
     from kr6_description.ros import qos
+    from kr6_description.ros.client import ClientSession
     from kr6_interfaces.action import ExecuteMotion
     from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK, StepSimulation
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("kr6_bringup_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    session = ClientSession("kr6_bringup_probe")
+    node = session.node
     seen = {"urdf": False, "joint_states": False, "bridge": False}
     node.create_subscription(String, wire.ROBOT_DESCRIPTION,
                              lambda _m: seen.__setitem__("urdf", True), qos.LATCHED)
@@ -106,7 +101,7 @@ def _ready_checks(names: list[str], record_file: str | None, lockstep: bool = Fa
     pending: dict[str, tuple] = {}
 
     def service_answers(srv_type, srv_name: str) -> Callable[[], bool]:
-        client = node.create_client(srv_type, srv_name)
+        client = session.client(srv_type, srv_name)
 
         def check() -> bool:
             """Answered yet? A request unanswered for READY_RESEND_S is sent again (a
@@ -134,12 +129,7 @@ def _ready_checks(names: list[str], record_file: str | None, lockstep: bool = Fa
         "kr6_record": lambda: record_file is not None and any(
             Path(record_file).parent.glob(Path(record_file).stem + "*")),
     }
-
-    def close() -> None:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return executor, {n: checks[n] for n in names}, close
+    return session, {n: checks[n] for n in names}
 
 
 def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
@@ -166,7 +156,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     merged = sim_time_params(sim_time, all_names) if sim_time else {}
     for name, overrides in (params or {}).items():
         merged.setdefault(name, []).extend(overrides)
-    keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
+    keep_lease = lease.fds if lease is not None else ()
     procs: list[NodeProcess] = []
     t0 = time.monotonic()
     for name in all_names:
@@ -174,13 +164,13 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
         ros_args = [x for p in merged.get(name, []) for x in ("-p", p)]
         procs.append(NodeProcess.start(name, node_command(name, ros_args, args), env, log_dir,
                                        detach=not foreground, pass_fds=keep_lease))
-    executor, checks, close = _ready_checks(all_names, record, sim_time == "lockstep")
+    probe, checks = _ready_checks(all_names, record, sim_time == "lockstep")
     records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
     failed: list[str] = []
     try:
         deadline = t0 + ready_timeout_s
         while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+            probe.executor.spin_once(timeout_sec=0.05)
             for proc in procs:
                 rec = records[proc.name]
                 if rec.ready_s is None and checks[proc.name]():
@@ -190,7 +180,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
                 break
         failed = [n for n, r in records.items() if r.ready_s is None]
     finally:
-        close()
+        probe.close()
     _write_state(run_dir, domain_id, list(records.values()), record)
     print_table(list(records.values()), domain_id)
     if failed:
