@@ -36,12 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -52,6 +49,7 @@ from kr6_bringup_scripts.domain import DomainLease, lease_domain
 from kr6_bringup_scripts.processes import NodeProcess, node_command
 from kr6_bringup_scripts.program_runner import program_goal
 from kr6_description.ros import names, qos
+from kr6_description.ros.client import ClientSession
 from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_interfaces.action import ExecuteMotion
@@ -87,9 +85,7 @@ class Robot:
     index: int
     lease: DomainLease
     procs: dict[str, NodeProcess]
-    context: Context
-    node: object
-    executor: SingleThreadedExecutor
+    session: ClientSession
     goal_pub: object
     motion: ActionClient
     #: (header stamp: sim_robot's wall clock at publication, s; values)
@@ -100,7 +96,7 @@ class Robot:
     windows: list[float] = field(default_factory=list)  # receive times (monotonic s)
 
     def spin_once(self) -> None:
-        self.executor.spin_once(timeout_sec=0.0)
+        self.session.executor.spin_once(timeout_sec=0.0)
         self.take_states()
 
     def take_states(self) -> None:
@@ -119,9 +115,7 @@ class Robot:
         for proc in reversed(list(self.procs.values())):
             proc.stop()
         self.motion.destroy()
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
         self.lease.release()
 
 
@@ -140,12 +134,9 @@ def start_robot(index: int, log_dir: Path, tool: str, record: bool) -> Robot:
         procs["kr6_record"] = NodeProcess.start(
             "kr6_record", node_command("kr6_record", None, [str(robot_dir / "bag")]),
             lease.env, robot_dir)
-    context = Context()
-    rclpy.init(context=context, domain_id=lease.domain_id)
-    node = rclpy.create_node(f"kr6_bench_robots_{index}", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    robot = Robot(index, lease, procs, context, node, executor,
+    session = ClientSession(f"kr6_bench_robots_{index}", lease.domain_id)
+    node = session.node
+    robot = Robot(index, lease, procs, session,
                   node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND),
                   ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION))
 
