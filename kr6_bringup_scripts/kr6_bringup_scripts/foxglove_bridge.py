@@ -30,12 +30,14 @@ A Foxglove WebSocket server (``foxglove-sdk``, subprotocol ``foxglove.sdk.v1``) 
 - Back-pressure is the SDK's, per client: each client has its own queue of
   ``client_queue_size`` messages; when a client does not read, its oldest messages are
   dropped and nobody else (not the bridge, not the robot) waits. The SDK does not count
-  drops; it logs "outbox for client ... full" (at most every 30 s). The bridge counts
-  those reports per client address, shows them in its status and tells the clients.
+  the messages it drops and the bridge cannot see them (see :class:`SdkQueueMonitor`):
+  its status carries ``lost_messages_at_least``, a proven lower bound (one per
+  "outbox for client ADDR full" report of the SDK, each of which follows at least one
+  dropped message), and the addresses of the slow clients; the clients are told too.
 
 Status: ``/kr6/bridge/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz): clients,
 channels, subscriptions, messages forwarded, client messages published, service calls,
-errors, and the SDK's slow-client reports.
+errors, ``lost_messages_at_least`` and ``slow_clients``.
 """
 
 from __future__ import annotations
@@ -89,8 +91,9 @@ JOIN_TIMEOUT_S = 2.0
 #: Bound of one take round of one subscription (a second of 1 kHz data).
 MAX_TAKE_PER_WAKE = 1000
 SUBPROTOCOL = "foxglove.sdk.v1"
-#: What the SDK logs (target foxglove::websocket::connected_client::send_lossy) when a
-#: client's queue is full and its oldest messages are dropped.
+#: What the SDK logs (target foxglove::websocket::connected_client::send_lossy) after it
+#: dropped one or more of a client's oldest queued messages -- at most once per 30 s for
+#: the whole process, and without the number dropped.
 SDK_QUEUE_FULL_TEXT = "outbox for client"
 
 
@@ -163,7 +166,21 @@ def foxglove_parameter(full_name: str, value: Any) -> Parameter:
 
 
 class SdkQueueMonitor(logging.Handler):
-    """Counts the SDK's "outbox for client ADDR full" reports, per client address."""
+    """Counts the SDK's "outbox for client ADDR full" reports, per client address.
+
+    Each report proves at least one lost message of that client, so the count is a
+    lower bound of its loss, never the loss itself. foxglove-sdk 0.30.3 (Rust core, read
+    at the newest source, 0.26.0, whose drop code the wheel's strings match) drops in
+    ``websocket/connected_client/send_lossy.rs``: a bounded ``flume`` queue of
+    ``message_backlog_size`` per client; when it is full the oldest message is taken out
+    (``rx.try_recv()``) and the send retried, up to 10 times. The number dropped
+    (``SendLossyResult::SentLossy(n)``) is thrown away by the caller
+    (``connected_client.rs`` ``Sink::log``), and the only trace is this log line, limited
+    by one process-wide 30 s throttler (``send_lossy.rs``'s static ``THROTTLER``). The
+    queue is emptied by the client's own send task at the speed the client reads, which
+    the Python API does not show (``Client`` has only ``id``), so the loss cannot be
+    mirrored either.
+    """
 
     def __init__(self, on_report: Callable[[str], None] | None = None) -> None:
         super().__init__(level=logging.INFO)
@@ -720,16 +737,17 @@ class FoxgloveBridge(Node):
                                          for t in self._topics.values()),
                     "services": len(self._offered), **self._counts,
                     "client_queue_size": self._queue_size,
-                    "slow_client_reports": sum(self._queue_monitor.reports.values()),
+                    "lost_messages_at_least": sum(self._queue_monitor.reports.values()),
                     "slow_clients": ",".join(sorted(self._queue_monitor.reports))}
 
     def _publish_status(self) -> None:
         status = self.status()
-        slow = status["slow_client_reports"] > 0
+        lost = status["lost_messages_at_least"]
         entry = DiagnosticStatus(
             name="foxglove_bridge", hardware_id="kr6_2",
-            level=DiagnosticStatus.WARN if slow else DiagnosticStatus.OK,
-            message="slow clients lose their oldest messages" if slow else "ok",
+            level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK,
+            message=f"slow clients lost at least {lost} of their oldest messages (a lower "
+                    "bound: the SDK does not count them)" if lost else "ok",
             values=[KeyValue(key=k, value=str(v)) for k, v in status.items()])
         array = DiagnosticArray(status=[entry])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -9,6 +9,7 @@ is decoded with rclpy and checked against what an in-test ROS node receives.
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import numpy as np
@@ -45,12 +46,24 @@ def contiguous(stamps) -> bool:
     """True if no period is missing (every step 4 ms within rounding)."""
     return bool(np.all(np.abs(np.diff(stamps) - JOINT_STATE_PERIOD_NS) <= STAMP_TOL_NS))
 MIN_MESSAGES = 200
-SLOW_S = 5.0
-RATE_TOL = 0.01
 SETTLE_POSITION_TOL_M = 0.5e-3
 SETTLE_ROTATION_TOL_RAD = 1e-3
-BULK_BYTES = 64 * 1024
-BULK_TIMEOUT_S = 20.0
+#: The slow-client tests: a client reads nothing for SLOW_S while /bulk (BULK_BYTES every
+#: BULK_PERIOD_S: 8 MB in SLOW_S, beyond a queue of SMALL_QUEUE messages plus the socket
+#: buffers) goes to it; another client's rate within RATE_TOL of the publisher's.
+SLOW_S = 5.0
+WARMUP_S = 1.0
+POLL_S = 0.05
+RATE_TOL = 0.01
+BULK_TOPIC = "/bulk"
+BULK_BYTES = 16 * 1024
+BULK_PERIOD_S = 0.01
+SMALL_QUEUE = 100
+PUBLISHER_TIMEOUT_S = 60.0
+QUIET_S = 1.0
+DRAIN_TIMEOUT_S = 30.0
+JOIN_TIMEOUT_S = 10.0
+STATUS_TIMEOUT_S = 10.0
 
 
 def stamp_ns(stamp) -> int:
@@ -237,47 +250,173 @@ def test_goal_pose_published_by_a_client_moves_the_robot_there(ros, bridge):
     assert after == {"/sim_robot.clock": "realtime"}
 
 
+class Reader(threading.Thread):
+    """Reads one client on its own thread until ``stop`` is set (the test thread spins
+    ROS meanwhile)."""
+
+    def __init__(self, client: FoxgloveClient, stop: threading.Event) -> None:
+        super().__init__(daemon=True)
+        self.client, self.stop, self.error = client, stop, None
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                self.client.poll(POLL_S)
+        except Exception as exc:        # noqa: BLE001 -- reported by the test thread
+            self.error = exc
+
+
+class Bulk:
+    """``/bulk`` from the test: std_msgs/String of ``BULK_BYTES``, numbered from 0."""
+
+    def __init__(self, ros) -> None:
+        self.publisher = ros.node.create_publisher(String, BULK_TOPIC, qos.STATE_CONSUMER)
+        self.sent = 0
+
+    def publish(self) -> None:
+        self.publisher.publish(String(data=f"{self.sent:09d}".ljust(BULK_BYTES, "x")))
+        self.sent += 1
+
+
+def bulk_number(payload: bytes) -> int:
+    return int(deserialize_message(payload, String).data[:9])
+
+
+def bulk_numbers(client: FoxgloveClient) -> list[int]:
+    return [bulk_number(r.payload) for r in client.received.get(BULK_TOPIC, [])]
+
+
+def got_last(client: FoxgloveClient, bulk: Bulk) -> bool:
+    received = client.received.get(BULK_TOPIC)
+    return bool(received) and bulk_number(received[-1].payload) == bulk.sent - 1
+
+
+def until_received(ros, bulk: Bulk, clients: list[FoxgloveClient]) -> None:
+    """Publish /bulk until every client got one (the bridge subscribed and matched)."""
+    deadline = time.monotonic() + RECEIVE_TIMEOUT_S
+    while not all(BULK_TOPIC in c.received for c in clients):
+        assert time.monotonic() < deadline, f"/bulk not through the bridge within " \
+            f"{RECEIVE_TIMEOUT_S} s: sent {bulk.sent}"
+        bulk.publish()
+        for client in clients:
+            client.poll_until(lambda: BULK_TOPIC in client.received, BULK_PERIOD_S)
+
+
+def stall(ros, bulk: Bulk, readers: list[FoxgloveClient],
+          warmup_s: float = 0.0) -> tuple[int, int]:
+    """Only ``readers`` read (each on a thread) while /bulk goes out every BULK_PERIOD_S
+    and the test node spins; returns the SLOW_S interval (``time.time_ns()``) that
+    follows ``warmup_s`` (in which the readers and the node work off what came before).
+    """
+    stop = threading.Event()
+    threads = [Reader(client, stop) for client in readers]
+    for thread in threads:
+        thread.start()
+    start = next_bulk = time.monotonic()
+    t0 = 0
+    while (now := time.monotonic()) < start + warmup_s + SLOW_S:
+        if not t0 and now >= start + warmup_s:
+            t0 = time.time_ns()
+        if now >= next_bulk:
+            bulk.publish()
+            next_bulk += BULK_PERIOD_S
+        ros.executor.spin_once(timeout_sec=0.001)
+    t1 = time.time_ns()
+    stop.set()
+    for thread in threads:
+        thread.join(timeout=JOIN_TIMEOUT_S)
+        assert not thread.is_alive() and thread.error is None, thread.error
+    return t0, t1
+
+
+def drain(client: FoxgloveClient) -> None:
+    """Read until nothing has come for QUIET_S (bounded): what is left reaches it."""
+    deadline = time.monotonic() + DRAIN_TIMEOUT_S
+    quiet_since = time.monotonic()
+    while time.monotonic() - quiet_since < QUIET_S:
+        assert time.monotonic() < deadline, f"still receiving after {DRAIN_TIMEOUT_S} s"
+        if client.poll(QUIET_S):
+            quiet_since = time.monotonic()
+
+
 def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
-    url = bridge.start()
+    """While one client reads nothing for SLOW_S (and loses messages meanwhile), another
+    receives /joint_states at the rate the publisher sends: judged against an in-test ROS
+    subscriber over the same interval, never against wall time."""
+    url = bridge.start(f"client_queue_size:={SMALL_QUEUE}")
     ros.start("sim_robot")
+    reference: list[tuple[int, int]] = []          # (receive time, stamp), ns
+    ros.node.create_subscription(JointState, names.JOINT_STATES, lambda m: reference.append(
+        (time.time_ns(), stamp_ns(m.header.stamp))), qos.RECORDER)
+    bulk = Bulk(ros)
     fast, slow = bridge.open(url), bridge.open(url, max_queue=1)
-    for client in (fast, slow):
-        client.wait_for_channels([names.JOINT_STATES], START_TIMEOUT_S)
-        client.subscribe(names.JOINT_STATES)
-    for client in (fast, slow):
-        assert client.poll_until(lambda: len(client.received.get(names.JOINT_STATES, [])) >
-                                 50, RECEIVE_TIMEOUT_S)
-    start = len(fast.received[names.JOINT_STATES])
-    fast.poll_for(SLOW_S)                         # the slow client reads nothing meanwhile
-    window = decoded_states(fast)[start:]
-    stamps = np.array([stamp_ns(s.header.stamp) for s in window])
-    expected = round((stamps[-1] - stamps[0]) / JOINT_STATE_PERIOD_NS) + 1
-    # Every message published while the other client did not read arrived, in order:
-    # the rate this client receives is the publish rate.
-    assert len(window) == expected and contiguous(stamps)
-    assert (stamps[-1] - stamps[0]) * 1e-9 >= (1 - RATE_TOL) * SLOW_S - 0.1
-    before = len(slow.received[names.JOINT_STATES])
-    slow.poll_for(1.0)                            # still connected, still served
-    assert len(slow.received[names.JOINT_STATES]) > before
+    assert ros.spin_until(lambda: bool(reference), PUBLISHER_TIMEOUT_S), \
+        "sim_robot published no /joint_states"
+    fast.wait_for_channels([names.JOINT_STATES], START_TIMEOUT_S)
+    fast.subscribe(names.JOINT_STATES)
+    slow.wait_for_channels([names.JOINT_STATES, BULK_TOPIC], START_TIMEOUT_S)
+    slow.subscribe(names.JOINT_STATES)
+    slow.subscribe(BULK_TOPIC)
+    assert fast.poll_until(lambda: names.JOINT_STATES in fast.received, RECEIVE_TIMEOUT_S)
+    until_received(ros, bulk, [slow])
+    assert slow.poll_until(lambda: names.JOINT_STATES in slow.received, RECEIVE_TIMEOUT_S)
+    first_bulk = bulk.sent
+
+    t0, t1 = stall(ros, bulk, [fast], WARMUP_S)   # the slow client reads nothing meanwhile
+    window = [deserialize_message(r.payload, JointState) for r in
+              fast.received[names.JOINT_STATES] if t0 <= r.receive_ns <= t1]
+    stamps = [stamp_ns(s.header.stamp) for s in window]
+    published = [stamp for t, stamp in reference if t0 <= t <= t1]
+    assert len(published) >= MIN_MESSAGES, "the publisher hardly sent: nothing was judged"
+    assert contiguous(stamps), "the fast client missed a message"
+    assert len(window) >= (1 - RATE_TOL) * len(published), (len(window), len(published))
+    assert slow.poll_until(lambda: got_last(slow, bulk), DRAIN_TIMEOUT_S), \
+        "the slow client is no longer served"
+    lost = bulk.sent - first_bulk - sum(n >= first_bulk for n in bulk_numbers(slow))
+    print(f"fast client: {len(window)} of the {len(published)} /joint_states published "
+          f"in {SLOW_S} s; the slow client lost {lost} of {bulk.sent - first_bulk}")
+    assert lost > 0, "the slow client lost nothing: its queue never filled"
 
 
-def test_a_client_that_does_not_read_loses_its_oldest_and_the_loss_is_reported(ros, bridge):
-    url = bridge.start("client_queue_size:=20")
-    bulk = ros.node.create_publisher(String, "/bulk", qos.STATE)
+def test_a_client_that_stops_reading_loses_its_oldest_and_the_bridge_counts_a_lower_bound(
+        ros, bridge):
+    """A client that reads nothing for SLOW_S loses its oldest messages, the other client
+    nothing, and the bridge's status counts the loss -- as a lower bound only:
+    foxglove-sdk 0.30.3 drops without telling how many (README, "Back-pressure"), so the
+    count is one per overflow report (at most one per 30 s), checked against what the
+    client really did not receive (it counts its messages; sent = published)."""
+    url = bridge.start(f"client_queue_size:={SMALL_QUEUE}")
     statuses: list[dict[str, str]] = []
     ros.node.create_subscription(DiagnosticArray, names.BRIDGE_STATUS, lambda m: statuses.append(
         {v.key: v.value for v in m.status[0].values}), qos.STATE)
-    slow = bridge.open(url, max_queue=1)
-    slow.wait_for_channels(["/bulk"], START_TIMEOUT_S)
-    slow.subscribe("/bulk")
-    payload = String(data="x" * BULK_BYTES)
+    bulk = Bulk(ros)
+    fast, slow = bridge.open(url), bridge.open(url, max_queue=1)
+    for client in (fast, slow):
+        client.wait_for_channels([BULK_TOPIC], START_TIMEOUT_S)
+        client.subscribe(BULK_TOPIC)
+    until_received(ros, bulk, [fast, slow])
+    first = bulk.sent                              # both clients receive from here on
 
-    def reported() -> bool:
-        return bool(statuses) and int(statuses[-1]["slow_client_reports"]) > 0
-    deadline = time.monotonic() + BULK_TIMEOUT_S
-    while not reported() and time.monotonic() < deadline:
-        bulk.publish(payload)
-        ros.executor.spin_once(timeout_sec=0.001)
-    assert reported(), bridge.proc.tail(40)
-    host, port = slow.ws.local_address[:2]
-    assert f"{host}:{port}" in statuses[-1]["slow_clients"].split(",")
+    stall(ros, bulk, [fast])
+    fast.poll_until(lambda: got_last(fast, bulk), DRAIN_TIMEOUT_S)
+    drain(slow)
+    got_fast = [n for n in bulk_numbers(fast) if n >= first]
+    assert got_fast == list(range(first, bulk.sent)), "the other client lost messages"
+    got = [n for n in bulk_numbers(slow) if n >= first]
+    assert got == sorted(set(got)), "duplicated or out of order"
+    missing = sorted(set(range(first, bulk.sent)) - set(got))
+    not_received = len(missing)
+    assert not_received > 0, "the slow client lost nothing: its queue never filled"
+    # Its oldest were dropped: one block, and the newest (its full queue) arrived.
+    assert missing == list(range(missing[0], missing[-1] + 1)), missing
+    assert sum(n > missing[-1] for n in got) >= SMALL_QUEUE, (missing[-1], got[-3:])
+
+    assert ros.spin_until(lambda: len(statuses) > 0 and int(
+        statuses[-1]["lost_messages_at_least"]) > 0, STATUS_TIMEOUT_S), bridge.proc.tail(40)
+    counted = int(statuses[-1]["lost_messages_at_least"])
+    print(f"slow client: {not_received} of {bulk.sent - first} not received; "
+          f"the bridge counted at least {counted}")
+    assert 1 <= counted <= not_received
+    slow_clients = statuses[-1]["slow_clients"].split(",")
+    assert "{}:{}".format(*slow.ws.local_address[:2]) in slow_clients
+    assert "{}:{}".format(*fast.ws.local_address[:2]) not in slow_clients
