@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -29,6 +30,7 @@ from kr6_description.ros.conversions import matrix_from_pose, pose_from_matrix
 from kr6_interfaces.srv import GetPositionFK
 from kr6_kinematics.kinematics import Kinematics
 from kr6_system_tests.foxglove_client import FoxgloveClient, bridge_url
+from kr6_system_tests.harness import RosTestSession
 
 #: The node publishing /robot_description (and /tf once robot_state_publisher exists).
 DESCRIPTION_NODE = "robot_state_publisher" if "robot_state_publisher" in NODE_MODULES \
@@ -269,7 +271,7 @@ class Reader(threading.Thread):
 class Bulk:
     """``/bulk`` from the test: std_msgs/String of ``BULK_BYTES``, numbered from 0."""
 
-    def __init__(self, ros) -> None:
+    def __init__(self, ros: RosTestSession) -> None:
         self.publisher = ros.node.create_publisher(String, BULK_TOPIC, qos.STATE_CONSUMER)
         self.sent = 0
 
@@ -291,18 +293,22 @@ def got_last(client: FoxgloveClient, bulk: Bulk) -> bool:
     return bool(received) and bulk_number(received[-1].payload) == bulk.sent - 1
 
 
-def until_received(ros, bulk: Bulk, clients: list[FoxgloveClient]) -> None:
-    """Publish /bulk until every client got one (the bridge subscribed and matched)."""
+def until_received(ros: RosTestSession, bulk: Bulk, clients: list[FoxgloveClient],
+                   bridge_log: Callable[[], str]) -> None:
+    """Once the bridge's /bulk subscription is matched, publish /bulk until every client
+    got one (bounded waits)."""
+    assert ros.spin_until(lambda: bulk.publisher.get_subscription_count() > 0,
+                          START_TIMEOUT_S), f"the bridge did not subscribe /bulk\n{bridge_log()}"
     deadline = time.monotonic() + RECEIVE_TIMEOUT_S
     while not all(BULK_TOPIC in c.received for c in clients):
         assert time.monotonic() < deadline, f"/bulk not through the bridge within " \
-            f"{RECEIVE_TIMEOUT_S} s: sent {bulk.sent}"
+            f"{RECEIVE_TIMEOUT_S} s of matching: sent {bulk.sent}\n{bridge_log()}"
         bulk.publish()
         for client in clients:
             client.poll_until(lambda: BULK_TOPIC in client.received, BULK_PERIOD_S)
 
 
-def stall(ros, bulk: Bulk, readers: list[FoxgloveClient],
+def stall(ros: RosTestSession, bulk: Bulk, readers: list[FoxgloveClient],
           warmup_s: float = 0.0) -> tuple[int, int]:
     """Only ``readers`` read (each on a thread) while /bulk goes out every BULK_PERIOD_S
     and the test node spins; returns the SLOW_S interval (``time.time_ns()``) that
@@ -358,7 +364,7 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     slow.subscribe(names.JOINT_STATES)
     slow.subscribe(BULK_TOPIC)
     assert fast.poll_until(lambda: names.JOINT_STATES in fast.received, RECEIVE_TIMEOUT_S)
-    until_received(ros, bulk, [slow])
+    until_received(ros, bulk, [slow], lambda: bridge.proc.tail(40))
     assert slow.poll_until(lambda: names.JOINT_STATES in slow.received, RECEIVE_TIMEOUT_S)
     first_bulk = bulk.sent
 
@@ -394,11 +400,11 @@ def test_a_client_that_stops_reading_loses_its_oldest_and_the_bridge_counts_a_lo
     for client in (fast, slow):
         client.wait_for_channels([BULK_TOPIC], START_TIMEOUT_S)
         client.subscribe(BULK_TOPIC)
-    until_received(ros, bulk, [fast, slow])
+    until_received(ros, bulk, [fast, slow], lambda: bridge.proc.tail(40))
     first = bulk.sent                              # both clients receive from here on
 
     stall(ros, bulk, [fast])
-    fast.poll_until(lambda: got_last(fast, bulk), DRAIN_TIMEOUT_S)
+    assert fast.poll_until(lambda: got_last(fast, bulk), DRAIN_TIMEOUT_S)
     drain(slow)
     got_fast = [n for n in bulk_numbers(fast) if n >= first]
     assert got_fast == list(range(first, bulk.sent)), "the other client lost messages"
