@@ -168,18 +168,12 @@ def foxglove_parameter(full_name: str, value: Any) -> Parameter:
 class SdkQueueMonitor(logging.Handler):
     """Counts the SDK's "outbox for client ADDR full" reports, per client address.
 
-    Each report proves at least one lost message of that client, so the count is a
-    lower bound of its loss, never the loss itself. foxglove-sdk 0.30.3 (Rust core, read
-    at the newest source, 0.26.0, whose drop code the wheel's strings match) drops in
-    ``websocket/connected_client/send_lossy.rs``: a bounded ``flume`` queue of
-    ``message_backlog_size`` per client; when it is full the oldest message is taken out
-    (``rx.try_recv()``) and the send retried, up to 10 times. The number dropped
-    (``SendLossyResult::SentLossy(n)``) is thrown away by the caller
-    (``connected_client.rs`` ``Sink::log``), and the only trace is this log line, limited
-    by one process-wide 30 s throttler (``send_lossy.rs``'s static ``THROTTLER``). The
-    queue is emptied by the client's own send task at the speed the client reads, which
-    the Python API does not show (``Client`` has only ``id``), so the loss cannot be
-    mirrored either.
+    Each report follows at least one dropped message of that client, so the count is a
+    proven lower bound of its loss, never the loss: foxglove-sdk 0.30.3 throws the number
+    dropped away (``connected_client.rs`` ``Sink::log`` ignores ``send_lossy``'s
+    ``SentLossy(n)``), logs this line at most once per 30 s for the whole process
+    (``send_lossy.rs``'s static ``THROTTLER``) and shows Python neither the queue nor a
+    per-client hook. The README ("Back-pressure") has the SDK's lines.
     """
 
     def __init__(self, on_report: Callable[[str], None] | None = None) -> None:
