@@ -31,6 +31,9 @@ from kr6_kinematics.motion_types import MotionPlan
 #: at up to 1.5 v_max / 0.2 s, within a_max), the resume ramp takes the same; with the
 #: window lead it bounds how long the robot moves on once the windows stop.
 BRAKE_TIME_S = 0.2
+#: A window repeats the previous one for this long (s) before it takes over: the latest
+#: it may arrive (a loaded host) without the controller's reference jumping.
+ARRIVAL_MARGIN_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,7 @@ class PlanStream:
         self.dt = plan.dt
         self.span = int(math.ceil((period + lead) / plan.dt))
         self.brake_steps = max(2, int(math.ceil(brake_time / plan.dt)))
+        self.margin_steps = int(math.ceil(ARRIVAL_MARGIN_S / plan.dt - 1e-9))
         self.last: Window | None = None
         self._ramp: tuple[int, float] | None = None     # (grid index, rate) of a resume
         self._hist_tau = np.empty(0)
@@ -96,14 +100,44 @@ class PlanStream:
 
     def window(self, now: float) -> Window:
         """The window to send at ROS time ``now``: from the grid point at or before now
-        (or the plan's start) to ``span`` samples ahead, then the braking tail."""
+        (or the plan's start) to ``span`` samples ahead, then the braking tail.
+
+        Its first :data:`ARRIVAL_MARGIN_S` repeat the previous window's samples (what
+        the controller runs until this one arrives, tail or not); it takes over after
+        them, so a window that arrives that late never makes the reference jump.
+        """
         k0 = max(0, self._grid(now))
-        s0, r0, late = self._state_at(k0)
+        last = self.last
+        m = 0 if last is None else min(self.margin_steps, self.span)
+        k_switch = k0 + m
+        s0, r0, late = self._state_at(k_switch)
         if late:
             self.stalls += 1
-            self._ramp = (k0, r0)
+            self._ramp = (k_switch, r0)
+        cut = self._cut(k_switch, s0, self.span + 1 - m)
+        if m:
+            i = np.minimum(np.arange(k0, k_switch) - last.k0, len(last.tau) - 1)
+            beyond = (np.arange(k0, k_switch) - last.k0) >= len(last.tau)
+            rest = beyond[:, None]
+            prefix = (last.s[i], np.where(beyond, 0.0, last.rate[i]), last.q[i],
+                      np.where(rest, 0.0, last.v[i]), np.where(rest, 0.0, last.a[i]))
+            cut = tuple(np.concatenate([x, y]) for x, y in zip(prefix, cut[:5])) \
+                + (cut[5] + m,)
+        s, rates, q, v, a, tail = cut
+        steps = np.arange(len(s))
+        tau = self.t0 + (k0 + steps) * self.dt
+        window = Window(k0, steps * self.dt, tau, s, rates, q, v, a, tail)
+        self.last = window
+        keep = self._hist_tau < tau[0]
+        self._hist_tau = np.concatenate([self._hist_tau[keep], tau])
+        self._hist_s = np.concatenate([self._hist_s[keep], s])
+        return window
+
+    def _cut(self, k0: int, s0: float, n_main: int) -> tuple:
+        """(s, rate, q, v, a, tail) from grid index k0 at plan time s0: ``n_main``
+        samples at the current rate (1, or the resume ramp), then the braking tail, cut
+        where the plan ends."""
         duration = self.plan.duration
-        n_main = self.span + 1
         rates = np.empty(n_main + self.brake_steps)
         ramp = self._ramp
         steps = np.arange(n_main)
@@ -136,14 +170,7 @@ class PlanStream:
         if end.size:
             v[-1] = 0.0
             a[-1] = 0.0
-        steps = np.arange(count)
-        tau = self.t0 + (k0 + steps) * self.dt
-        window = Window(k0, steps * self.dt, tau, s, rates, q, v, a, tail)
-        self.last = window
-        keep = self._hist_tau < tau[0]
-        self._hist_tau = np.concatenate([self._hist_tau[keep], tau])
-        self._hist_s = np.concatenate([self._hist_s[keep], s])
-        return window
+        return s, rates, q, v, a, tail
 
     def plan_time(self, stamps: np.ndarray) -> np.ndarray:
         """Plan time (s) the windows sent so far give to ROS times ``stamps`` (s)."""

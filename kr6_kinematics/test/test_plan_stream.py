@@ -73,6 +73,26 @@ def test_windows_at_a_ros_epoch_continue_the_plan_time_exactly(lin_plan):
     assert stream.stalls == 0
 
 
+def test_a_window_arriving_after_the_tail_began_takes_over_without_a_jump(lin_plan):
+    """A window computed 140 ms late (before the previous one's tail) that arrives
+    40 ms later (in the tail, a loaded host): the controller's reference stays
+    continuous, the robot having slowed down on the path meanwhile."""
+    stream = PlanStream(lin_plan, T0, PERIOD, LEAD)
+    first = stream.window(T0 - 0.02)
+    late = stream.window(T0 + 0.24)
+    arrival = T0 + 0.28
+    assert first.tau[first.tail] < arrival < late.tau[stream.margin_steps]
+    refs, t = [], T0
+    while t < late.tau[-1]:
+        w = first if t < arrival else late
+        refs.append(w.q[int(round((t - w.tau[0]) / stream.dt))])
+        t += stream.dt
+    step = np.abs(np.diff(np.array(refs), axis=0)).max()
+    v_max = np.abs(lin_plan.v).max()
+    assert step <= v_max * stream.dt * (1 + 1e-6), "no jump of the reference"
+    assert stream.stalls == 1, "the slow-down is reported"
+
+
 @pytest.mark.parametrize("stall", [0.3, 1.0])
 def test_a_stall_longer_than_the_lead_slows_down_on_the_path_and_resumes(lin_plan, stall):
     stream = PlanStream(lin_plan, T0, PERIOD, LEAD)
