@@ -34,7 +34,9 @@ from kr6_system_tests.foxglove_client import FoxgloveClient, Received, bridge_ur
 from ros_bench import bench_session, verdict
 
 RATE_HZ = 250.0
-TOPICS = (names.JOINT_STATES, names.TF)
+#: As the bridge names its channels (fully qualified).
+JOINT_STATES = names.resolve(names.JOINT_STATES)
+TOPICS = (JOINT_STATES, names.TF)
 BASELINE_S = 10.0
 THREE_S = 20.0
 STALL_S = 5.0
@@ -59,7 +61,7 @@ class Publisher:
 
     def __init__(self, node) -> None:
         self.pubs = {t: node.create_publisher(m, t, qos.STATE)
-                     for t, m in ((names.JOINT_STATES, JointState), (names.TF, TFMessage))}
+                     for t, m in ((JOINT_STATES, JointState), (names.TF, TFMessage))}
         self.js = JointState(name=[f"joint_a{i}" for i in range(1, 7)], position=[0.1] * 6,
                              velocity=[0.0] * 6, effort=[1.0] * 6)
         self.tf = TFMessage(transforms=[TransformStamped(child_frame_id=f"link_{i}")
@@ -85,14 +87,14 @@ class Publisher:
         k = 0
         while not self._stop.is_set():
             k += 1
-            for topic, msg in ((names.JOINT_STATES, self.js), (names.TF, self.tf)):
+            for topic, msg in ((JOINT_STATES, self.js), (names.TF, self.tf)):
                 now = time.time_ns()
                 sec, nanosec = divmod(now, 1_000_000_000)
-                headers = [msg.header] if topic == names.JOINT_STATES else \
+                headers = [msg.header] if topic == JOINT_STATES else \
                     [t.header for t in msg.transforms]
                 for h in headers:
                     h.stamp.sec, h.stamp.nanosec = sec, nanosec
-                if topic == names.JOINT_STATES:
+                if topic == JOINT_STATES:
                     msg.position[0] = 1e-3 * (k % 1000)
                 self.pubs[topic].publish(msg)
                 if self.recording:
@@ -152,7 +154,7 @@ def main() -> int:
         base = {t: [] for t in TOPICS}
         for topic in TOPICS:
             s.node.create_subscription(
-                JointState if topic == names.JOINT_STATES else TFMessage, topic,
+                JointState if topic == JOINT_STATES else TFMessage, topic,
                 lambda data, t=topic: base[t].append(time.time_ns() - stamp_of(t, data)),
                 qos.RECORDER, raw=True)
         deadline = time.monotonic() + BASELINE_S

@@ -274,7 +274,7 @@ def cmd_topics(s: Session, args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_NO_ANSWER
     received: list[Any] = []
-    latched = args.topic in (names.ROBOT_DESCRIPTION, names.TF_STATIC)
+    latched = names.split(args.topic, (names.ROBOT_DESCRIPTION, names.TF_STATIC)) is not None
     s.node.create_subscription(message_class(topics[args.topic][0]), args.topic,
                                received.append, qos.LATCHED if latched else qos.STATE)
     spin_until(s.executor, lambda: len(received) >= args.count, args.timeout)

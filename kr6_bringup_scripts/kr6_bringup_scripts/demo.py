@@ -97,7 +97,7 @@ def _outside_node_requests(session, goal_pub, tool: str, report: list[str],
     # created before the program, so the recorder has long matched it on its side too)
     if not wait_for_subscribers(node, goal_pub, 10.0, executor, at_least=2):
         failures.append(f"{names.GOAL_POSE}: motion_server and the recorder not matched")
-    if not _recorder_matched(stack_dir, names.GOAL_POSE, 10.0):
+    if not _recorder_matched(stack_dir, names.resolve(names.GOAL_POSE), 10.0):
         failures.append(f"{names.GOAL_POSE}: the recorder did not report the match")
     sent = 0
     for dp in GOAL_OFFSETS_M:
@@ -173,7 +173,8 @@ def run_demo(runs_dir: Path) -> int:
                       f"{info.duration_s:.1f} s")
         for topic in info.topics.values():
             report.append(f"    {topic.name:<30} {topic.count:>8}  {topic.type}")
-        goals = info.topics[names.GOAL_POSE].count if names.GOAL_POSE in info.topics else 0
+        goal_topic = names.resolve(names.GOAL_POSE)
+        goals = info.topics[goal_topic].count if goal_topic in info.topics else 0
         report.append(f"goal poses in the bag: {goals} of {goals_sent} sent")
         if goals != goals_sent:
             failures.append(f"the bag holds {goals} of the {goals_sent} goal poses sent")

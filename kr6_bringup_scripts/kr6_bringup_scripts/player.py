@@ -244,7 +244,7 @@ class Player(Node):
                                        else MATCH_TIMEOUT_S)
         while self._ok():
             missing = [n for n, p in self._pubs.items() if not subscribers_matched(
-                self, p, 1 if every or n in names.ROBOT_COMMANDS else 0)]
+                self, p, 1 if every or names.split(n, names.ROBOT_COMMANDS) else 0)]
             if not missing:
                 return True
             if time.monotonic() >= deadline:

@@ -79,6 +79,7 @@ def read_joint_topics(bag: Path, joint_names: tuple[str, ...]
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    plan_topic = names.resolve(names.PLANNED_TRAJECTORY)
     rows: dict[str, list] = {}
     plans: list[PlannedTrajectory] = []
     t0 = None
@@ -88,7 +89,7 @@ def read_joint_topics(bag: Path, joint_names: tuple[str, ...]
             for schema, channel, message, msg in reader.iter_decoded_messages():
                 t = message.log_time * 1e-9
                 t0 = t if t0 is None else min(t0, t)
-                if schema is not None and channel.topic == names.PLANNED_TRAJECTORY:
+                if schema is not None and channel.topic == plan_topic:
                     plans.append(_planned(msg, joint_names))
                     continue
                 if schema is None or schema.name != "sensor_msgs/msg/JointState":
@@ -105,8 +106,8 @@ def read_joint_topics(bag: Path, joint_names: tuple[str, ...]
         raise PlotError(f"{bag}: {exc.strerror}") from None
     except Exception as exc:  # mcap raises several types for a corrupt file
         raise PlotError(f"{bag}: not a readable MCAP file ({exc})") from None
-    if names.JOINT_STATES not in rows:
-        raise PlotError(f"{bag}: no {names.JOINT_STATES} messages")
+    if names.resolve(names.JOINT_STATES) not in rows:
+        raise PlotError(f"{bag}: no {names.resolve(names.JOINT_STATES)} messages")
     return {topic: _series(r, t0 or 0.0) for topic, r in rows.items()}, plans
 
 
@@ -127,7 +128,7 @@ def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
 
     model = default_model()
     series, plans = read_joint_topics(bag, model.joint_names)
-    js = series[names.JOINT_STATES]
+    js = series[names.resolve(names.JOINT_STATES)]
     labels = [f"A{i}" for i in range(1, 7)]
     out: list[Path] = []
 
@@ -146,7 +147,7 @@ def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
             continue
         fig, ax = plt.subplots(figsize=(9, 4.5))
         ax.plot(js.t, values)
-        ax.set(title=f"{title} ({names.JOINT_STATES})", xlabel="time (s)",
+        ax.set(title=f"{title} ({names.resolve(names.JOINT_STATES)})", xlabel="time (s)",
                ylabel=f"{title.split()[1]} ({unit})")
         ax.grid(True)
         ax.legend(labels, ncol=6, loc="upper right", fontsize="small")
@@ -165,7 +166,8 @@ def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
     if mask.sum() > 1:
         fig, ax = plt.subplots(figsize=(9, 4.5))
         ax.plot(js.t[mask], np.rad2deg(error) * 1e3, ".", markersize=1.5)
-        ax.set(title=f"Tracking error ({names.JOINT_STATES} − {names.PLANNED_TRAJECTORY} at "
+        ax.set(title=f"Tracking error ({names.resolve(names.JOINT_STATES)} − "
+               f"{names.resolve(names.PLANNED_TRAJECTORY)} at "
                f"the same stamps)", xlabel="time (s)", ylabel="error (mdeg)")
         ax.grid(True)
         ax.legend(labels, ncol=6, loc="upper right", fontsize="small", markerscale=6)

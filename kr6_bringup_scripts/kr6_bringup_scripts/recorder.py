@@ -187,16 +187,17 @@ class _Recorded:
 class Recorder(Node):
     """The ``kr6_record`` node: subscriptions polled into a :class:`BagWriter`.
 
-    The contract's topics (``names.TOPIC_TYPES``, published with ``qos.TOPIC_QOS``) are
-    subscribed at once, before any publisher is known, so that nothing of them published
-    after the recorder is ready is lost; other topics as soon as discovery shows them
+    The contract's topics (``names.TOPIC_TYPES``, published with ``qos.TOPIC_QOS``) of the
+    stacks in ``namespaces`` are subscribed at once, before any publisher is known, so
+    that nothing of them published after the recorder is ready is lost; other topics
+    (other robots' too) as soon as discovery shows them
     (every ``DISCOVERY_PERIOD_S``). A subscription that does not suit the publishers
     that appear (a best-effort or volatile publisher of a topic the contract says is
     reliable or latched) is replaced by one adapted to them.
     """
 
     def __init__(self, writer: BagWriter, selection: TopicSelection = TopicSelection(),
-                 best_effort: bool = False) -> None:
+                 best_effort: bool = False, namespaces: Sequence[str] = ("/",)) -> None:
         super().__init__("kr6_record")
         self.writer = writer
         self.selection = selection
@@ -210,9 +211,9 @@ class Recorder(Node):
         # The drain thread and discovery (executor thread) share subscriptions and writer.
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        for name, type_name in names.TOPIC_TYPES.items():
+        for name, type_name in names.contract_topics(namespaces).items():
             if selection.matches(name):
-                self._subscribe(name, type_name, [TOPIC_QOS[name]])
+                self._subscribe(name, type_name, [TOPIC_QOS[names.split(name)[1]]])
         self._discover()
         self._wait_matched(MATCH_TIMEOUT_S)
         self.create_timer(DISCOVERY_PERIOD_S, self._on_discover)

@@ -131,6 +131,24 @@ def urdf_joints(urdf: str) -> list[UrdfJoint]:
     return joints
 
 
+def urdf_root_link(urdf: str) -> str:
+    """The root link of a URDF: the one link no joint has as its child.
+
+    Raises RobotStateError when there is not exactly one.
+    """
+    try:
+        root = ET.fromstring(urdf)
+    except ET.ParseError as exc:
+        raise RobotStateError(f"robot_description is not valid XML: {exc}") from None
+    children = {child.get("link") for child in root.iter("child")}
+    roots = [link.get("name") for link in root.findall("link")
+             if link.get("name") not in children]
+    if len(roots) != 1:
+        raise RobotStateError(f"robot_description: {len(roots)} root links "
+                              f"({', '.join(map(str, roots))}), not one")
+    return roots[0]
+
+
 def _quaternion_left_matrix(quat_xyzw: Sequence[float]) -> np.ndarray:
     """(4, 4) L with ``L @ b = quat ⊗ b`` (Hamilton product, quaternions x, y, z, w)."""
     x, y, z, w = quat_xyzw
@@ -248,10 +266,16 @@ class RobotStateCore:
 
     ``publish_frequency`` (Hz, 0 < f <= 1000): the highest rate per joint on /tf (by
     stamps); ``ignore_timestamp``: publish every joint state, whatever its stamp.
+    ``world_frame`` (not prefixed; empty: none) places the URDF's root link in a frame
+    shared by several robots: ``/tf_static`` then also holds ``X_world_root`` =
+    ``(p_world_root, quat_world_root)`` (m, quaternion xyzw).
     """
 
     urdf: str
     frame_prefix: str = ""
+    world_frame: str = ""
+    p_world_root: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat_world_root: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     publish_frequency: float = MAX_PUBLISH_FREQUENCY
     ignore_timestamp: bool = False
     counts: RobotStateCounts = field(default_factory=RobotStateCounts)
@@ -263,6 +287,7 @@ class RobotStateCore:
             raise RobotStateError(f"publish_frequency must be in (0, {MAX_PUBLISH_FREQUENCY:g}]"
                                   f" Hz, not {self.publish_frequency}")
         joints = urdf_joints(self.urdf)
+        self.root_link = urdf_root_link(self.urdf)
         self.fixed = [j for j in joints if not j.moving]
         self.movable = [j for j in joints if j.moving]
         self._movable_index = {j.name: k for k, j in enumerate(self.movable)}
@@ -276,14 +301,18 @@ class RobotStateCore:
     # -- /tf_static ----------------------------------------------------------------------
 
     def static_message(self, stamp_ns: int) -> bytes:
-        """``/tf_static``: every fixed joint ``X_origin``, stamped ``stamp_ns``."""
+        """``/tf_static``: ``X_world_root`` when there is a ``world_frame``, then every
+        fixed joint ``X_origin``, stamped ``stamp_ns``."""
         p = self.frame_prefix
-        buf, stamps, values = tf_message_template(
-            [(p + j.parent, p + j.child) for j in self.fixed])
+        frames = [(p + j.parent, p + j.child, j.p_origin, j.quat_origin) for j in self.fixed]
+        if self.world_frame:
+            frames.insert(0, (self.world_frame, p + self.root_link, self.p_world_root,
+                              self.quat_world_root))
+        buf, stamps, values = tf_message_template([f[:2] for f in frames])
         sec, nanosec = divmod(int(stamp_ns), 10**9)
-        for joint, s, v in zip(self.fixed, stamps, values):
+        for (_parent, _child, p_origin, quat_origin), s, v in zip(frames, stamps, values):
             _STAMP_LE.pack_into(buf, s, sec, nanosec)
-            _TRANSFORM_LE.pack_into(buf, v, *joint.p_origin, *joint.quat_origin)
+            _TRANSFORM_LE.pack_into(buf, v, *p_origin, *quat_origin)
         return bytes(buf)
 
     # -- /tf -----------------------------------------------------------------------------

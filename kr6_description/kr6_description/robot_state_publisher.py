@@ -11,8 +11,18 @@ URDF by default:
 * ``/tf`` (tf2_msgs/TFMessage, reliable, depth 100): one message per ``/joint_states``
   message, stamped with its stamp, a transform per movable joint it names.
 
+The topic names are relative, as upstream's: in a namespace (``-r __ns:=/robot1``) they
+are ``/robot1/joint_states`` and ``/robot1/robot_description``; tf stays ``/tf`` and
+``/tf_static``, the frames get ``frame_prefix``.
+
 Parameters (read-only): ``robot_description`` (URDF text; default: the one generated
-from ``parameter_file`` and ``tool``), ``frame_prefix``, ``publish_frequency`` (Hz,
+from ``parameter_file`` and ``tool``), ``frame_prefix`` (upstream's meaning, but the
+default follows the namespace: ``robot1/`` in ``/robot1``, ``""`` in the root namespace,
+as every kr6 node names its frames), kr6's ``world_frame`` and ``base_pose`` (the
+robot's place in a cell: ``world_frame -> <prefix>base_link`` on ``/tf_static``, pose
+x y z roll pitch yaw in m and rad; ``world_frame`` defaults to ``world`` in a namespace,
+to none in the root namespace, so that the un-namespaced stack's frames are upstream's),
+``publish_frequency`` (Hz,
 upstream's meaning, but default 1000 -- the upstream maximum -- so that every 250 Hz
 joint state is published; upstream defaults to 20), ``ignore_timestamp``; QoS overrides
 of ``/joint_states`` as upstream (``qos_overrides./joint_states.subscription.*``).
@@ -24,6 +34,7 @@ that arrive within one period are published together, each as its own /tf.
 
 from __future__ import annotations
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -32,8 +43,10 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from kr6_description.model import default_model, load_model
+from kr6_description.poses import quaternion_from_rotation, rotation_from_rpy
 from kr6_description.robot_state import MAX_PUBLISH_FREQUENCY, RobotStateCore
 from kr6_description.ros import names, qos
+from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros.subscription_thread import RawSubscriptionThread
 from kr6_description.urdf import generate_urdf
@@ -61,9 +74,25 @@ class RobotStatePublisher(Node):
                        f"robot_description: {', '.join(sorted(model.tools))}")
         urdf = declare("robot_description", generate_urdf(model, tool),
                        "URDF of the robot (default: generated from parameter_file and tool)")
+        prefix = declare_frame_prefix(self)
+        namespaced = self.get_namespace() != "/"
+        world_frame = declare("world_frame", names.WORLD_FRAME if namespaced else "",
+                              "Frame that base_link is placed in on /tf_static, not "
+                              "prefixed (default: world in a namespace, none in the root "
+                              "namespace; empty: none)")
+        base_pose = declare("base_pose", [0.0] * 6, "Pose of base_link in world_frame: "
+                            "x y z (m) roll pitch yaw (rad, URDF rpy)")
+        if len(base_pose) != 6 or not np.isfinite(base_pose).all():
+            raise ValueError(f"base_pose must be 6 finite numbers (x y z roll pitch yaw), "
+                             f"not {list(base_pose)}")
+        x, y, z, *rpy = base_pose
         self.core = RobotStateCore(
             urdf,
-            frame_prefix=declare("frame_prefix", "", "Prefix of every published frame"),
+            frame_prefix=prefix,
+            world_frame=world_frame,
+            p_world_root=(x, y, z),
+            quat_world_root=tuple(quaternion_from_rotation(rotation_from_rpy(
+                np.array(rpy))).tolist()),
             publish_frequency=declare(
                 "publish_frequency", MAX_PUBLISH_FREQUENCY,
                 "Highest /tf rate per joint (Hz, by joint state stamps)",
@@ -89,10 +118,12 @@ class RobotStatePublisher(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0,
                                                          step=0.0)]))
         self._joint_states.start()
+        placed = f" ({world_frame} -> {prefix}{self.core.root_link})" if world_frame else ""
         self.get_logger().info(
-            f"published {names.ROBOT_DESCRIPTION} ({len(urdf)} bytes) and "
-            f"{len(self.core.fixed)} fixed frames on {names.TF_STATIC}; {names.TF} for "
-            f"{len(self.core.movable)} movable joints from {names.JOINT_STATES}")
+            f"published {self._description_pub.topic_name} ({len(urdf)} bytes) and "
+            f"{len(self.core.fixed)} fixed frames{placed} on {names.TF_STATIC}; {names.TF} "
+            f"for {len(self.core.movable)} movable joints from "
+            f"{self._joint_states.subscription.topic_name}")
 
     def _on_joint_state(self, data: bytes) -> None:
         tf = self.core.tf_from_joint_state(data)
@@ -100,8 +131,9 @@ class RobotStatePublisher(Node):
             self._tf_pub.publish(tf)
         elif self.core.counts.unstamped == 1 and not self._warned_unstamped:
             self._warned_unstamped = True
-            self.get_logger().warning(f"{names.JOINT_STATES} without a stamp are not "
-                                      f"published (as upstream): set ignore_timestamp")
+            self.get_logger().warning(f"{self._joint_states.subscription.topic_name} without "
+                                      f"a stamp are not published (as upstream): set "
+                                      f"ignore_timestamp")
 
     def destroy_node(self) -> None:
         self._joint_states.stop()

@@ -14,9 +14,10 @@ from tf2_msgs.msg import TFMessage
 
 from kr6_description import default_model
 from kr6_description.dh import dh_chain
-from kr6_description.poses import pose_from_position_quaternion, rotation_from_rpy
+from kr6_description.poses import (pose_from_position_quaternion, pose_from_position_rpy,
+                                   quaternion_from_rotation, rotation_from_rpy)
 from kr6_description.robot_state import (RobotStateCore, RobotStateError, joint_state_names,
-                                         joint_state_positions, urdf_joints)
+                                         joint_state_positions, urdf_joints, urdf_root_link)
 from kr6_description.urdf import generate_urdf
 
 FRAME_TOL = 1e-12
@@ -100,6 +101,40 @@ def test_cdr_is_exact_for_a_strict_reader():
         for a, b in zip(strict.transforms, msg.transforms):
             assert (a.transform.rotation.w, a.transform.translation.z) == \
                 (b.transform.rotation.w, b.transform.translation.z)
+
+
+def test_world_frame_places_the_prefixed_base_and_the_tool_follows():
+    """world -> robot2/base_link on /tf_static at the given pose; composed with /tf and
+    the fixed frames it gives X_W,tool0 = X_WB X_BF X_FT."""
+    model = default_model()
+    p_WB, rpy_WB = np.array([1.5, -0.25, 0.1]), np.array([0.0, 0.0, 0.7])
+    core = RobotStateCore(generate_urdf(model), frame_prefix="robot2/", world_frame="world",
+                          p_world_root=tuple(p_WB),
+                          quat_world_root=tuple(quaternion_from_rotation(
+                              rotation_from_rpy(rpy_WB))))
+    static = deserialize_message(core.static_message(0), TFMessage)
+    first = static.transforms[0]
+    assert (first.header.frame_id, first.child_frame_id) == ("world", "robot2/base_link")
+    assert len(static.transforms) == len(core.fixed) + 1
+    q = np.array([0.3, -0.4, 0.5, 0.1, -0.2, 0.6])
+    tf = deserialize_message(core.tf_from_joint_state(joint_state(model.joint_names, q,
+                                                                  10**9)), TFMessage)
+    tree = {**frames(static), **frames(tf)}
+    X_WB = pose_from_position_rpy(p_WB, rpy_WB)
+    np.testing.assert_allclose(in_base(tree, "robot2/tool0", "world"),
+                               X_WB @ dh_chain(model, q)[5] @ model.tool(None).X_FT,
+                               atol=FRAME_TOL)
+
+
+def test_no_world_frame_by_default_and_the_root_link():
+    model = default_model()
+    urdf = generate_urdf(model)
+    assert urdf_root_link(urdf) == model.base_frame
+    static = deserialize_message(RobotStateCore(urdf).static_message(0), TFMessage)
+    assert "world" not in {t.header.frame_id for t in static.transforms}
+    two_roots = urdf.replace("</robot>", '<link name="loose"/></robot>')
+    with pytest.raises(RobotStateError, match="2 root links"):
+        urdf_root_link(two_roots)
 
 
 def test_throttling_follows_upstream():

@@ -11,7 +11,9 @@ was wrong:
   limits by less are answered (FK of an out-of-limit IK solution is a fair question)
 * unknown link name -> INVALID_LINK_NAME (FK: base_link, link_1..link_6, flange, tool0
   and every tool frame; IK: link_6, flange, tool0 and every tool frame)
-* frame_id other than ``base_link`` or empty -> FRAME_TRANSFORM_FAILURE
+* frame_id other than ``base_link`` or empty -> FRAME_TRANSFORM_FAILURE (with a
+  ``frame_prefix``, the server's namespace: ``robot1/base_link``; the answers name that
+  frame too)
 * quaternion norm off by more than 1e-6, NaN/inf in a pose, a target position more
   than :data:`POSITION_MAX` from the base (physically absurd) -> INVALID_GOAL
 * pose out of reach -> NO_IK_SOLUTION; reachable only outside the joint limits ->
@@ -84,9 +86,10 @@ def not_finite(what: str) -> RequestError:
                         f"{what} is not finite (NaN or infinity): no answer")
 
 
-def fk_pose(kin: Kinematics, q: np.ndarray, link: str) -> PoseStamped:
-    """Pose of ``link`` in base_link at q; RequestError for an unknown link or a
-    non-finite pose (header stamp left to the caller)."""
+def fk_pose(kin: Kinematics, q: np.ndarray, link: str, frame_prefix: str = "") -> PoseStamped:
+    """Pose of ``link`` in base_link (frame ``frame_prefix`` + base_link) at q;
+    RequestError for an unknown link or a non-finite pose (header stamp left to the
+    caller)."""
     try:
         X = kin.forward_kinematics(q, link)
     except UnknownLinkError as exc:
@@ -96,14 +99,16 @@ def fk_pose(kin: Kinematics, q: np.ndarray, link: str) -> PoseStamped:
         fill_pose(pose.pose, X)
     except InvalidPoseError:
         raise not_finite(f"the pose of {link}") from None
-    pose.header.frame_id = kin.model.base_frame
+    pose.header.frame_id = frame_prefix + kin.model.base_frame
     return pose
 
 
-def target_matrix(kin: Kinematics, target: PoseStamped, field: str) -> np.ndarray:
-    """X (4, 4) of an IK target in base_link; RequestError for another frame, a malformed
-    pose or an absurd position."""
-    check_frame(target.header.frame_id, kin.model.base_frame, f"{field}.header.frame_id")
+def target_matrix(kin: Kinematics, target: PoseStamped, field: str,
+                  frame_prefix: str = "") -> np.ndarray:
+    """X (4, 4) of an IK target in base_link (frame ``frame_prefix`` + base_link);
+    RequestError for another frame, a malformed pose or an absurd position."""
+    check_frame(target.header.frame_id, frame_prefix + kin.model.base_frame,
+                f"{field}.header.frame_id")
     try:
         X = matrix_from_pose(target.pose, QUATERNION_NORM_TOLERANCE, f"{field}.pose")
     except MessageConversionError as exc:
@@ -140,15 +145,16 @@ def solve_ik(kin: Kinematics, X: np.ndarray, seed: np.ndarray, link: str,
     return result
 
 
-def compute_fk(kin: Kinematics, req: GetPositionFK.Request,
-               res: GetPositionFK.Response) -> GetPositionFK.Response:
-    """Fill the FK response (pure of ROS I/O)."""
-    check_frame(req.header.frame_id, kin.model.base_frame, "header.frame_id")
+def compute_fk(kin: Kinematics, req: GetPositionFK.Request, res: GetPositionFK.Response,
+               frame_prefix: str = "") -> GetPositionFK.Response:
+    """Fill the FK response (pure of ROS I/O); base_link is ``frame_prefix`` +
+    base_link on the wire."""
+    check_frame(req.header.frame_id, frame_prefix + kin.model.base_frame, "header.frame_id")
     q = joint_positions(kin.model, req.robot_state, "robot_state")
     links = list(req.fk_link_names) or [kin.model.tool_frame]
     poses = []
     for link in links:
-        pose = fk_pose(kin, q, link)
+        pose = fk_pose(kin, q, link, frame_prefix)
         pose.header.stamp = req.header.stamp
         poses.append(pose)
     res.pose_stamped = poses
@@ -156,11 +162,12 @@ def compute_fk(kin: Kinematics, req: GetPositionFK.Request,
     return res
 
 
-def compute_ik(kin: Kinematics, req: GetPositionIK.Request,
-               res: GetPositionIK.Response) -> GetPositionIK.Response:
-    """Fill the IK response (pure of ROS I/O)."""
+def compute_ik(kin: Kinematics, req: GetPositionIK.Request, res: GetPositionIK.Response,
+               frame_prefix: str = "") -> GetPositionIK.Response:
+    """Fill the IK response (pure of ROS I/O); base_link is ``frame_prefix`` +
+    base_link on the wire."""
     model = kin.model
-    X = target_matrix(kin, req.pose_stamped, "pose_stamped")
+    X = target_matrix(kin, req.pose_stamped, "pose_stamped", frame_prefix)
     seed = joint_positions(model, req.seed_state, "seed_state", allow_empty=True)
     result = solve_ik(kin, X, seed, req.ik_link_name or model.tool_frame,
                       req.include_out_of_limits, req.avoid_collisions)

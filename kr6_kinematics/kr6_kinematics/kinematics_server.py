@@ -1,6 +1,10 @@
 """Node ``kinematics_server``: /kr6/compute_fk and /kr6/compute_ik, and MoveIt's
 /compute_fk and /compute_ik (moveit_msgs types, move_group's semantics).
 
+Every name is relative: in a namespace (``-r __ns:=/robot1``) the services are
+``/robot1/kr6/compute_fk`` ... ``/robot1/compute_ik``, and the poses are in the
+namespace's frame ``robot1/base_link`` (parameter ``frame_prefix``).
+
 Thin glue over :class:`kr6_kinematics.kinematics.Kinematics`: the request handling is in
 :mod:`kr6_kinematics.kinematics_requests` (kr6 types) and
 :mod:`kr6_kinematics.moveit_kinematics` (moveit_msgs types); every bad request gets an
@@ -23,6 +27,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from kr6_description.ros import names
+from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.node_main import run_node
 from kr6_description.ros.service_thread import ServiceThread
 from kr6_interfaces.msg import ErrorCodes
@@ -42,22 +47,24 @@ class KinematicsServer(Node):
                 description="Tool mounted on the flange (defines tool0); empty = the "
                             "parameter file's default", read_only=True)).value
         self._kin = Kinematics(tool=tool or None)
+        self._frame_prefix = declare_frame_prefix(self)
         checker = self._kin.collision_checker  # built now, not by the first request
         self._service_thread = ServiceThread(self, "kinematics_services")
-        self._service_thread.create_service(GetPositionFK, names.COMPUTE_FK, self._fk)
-        self._service_thread.create_service(GetPositionIK, names.COMPUTE_IK, self._ik)
+        kr6_fk = self._service_thread.create_service(GetPositionFK, names.COMPUTE_FK, self._fk)
+        kr6_ik = self._service_thread.create_service(GetPositionIK, names.COMPUTE_IK, self._ik)
         fk = self._service_thread.create_service(MoveItGetPositionFK, names.MOVEIT_COMPUTE_FK,
                                                  self._moveit_fk)
         ik = self._service_thread.create_service(MoveItGetPositionIK, names.MOVEIT_COMPUTE_IK,
                                                  self._moveit_ik)
         self._service_thread.start()
-        self.get_logger().info(f"serving {names.COMPUTE_FK}, {names.COMPUTE_IK}, "
+        self.get_logger().info(f"serving {kr6_fk.srv_name}, {kr6_ik.srv_name}, "
                                f"{fk.srv_name} and {ik.srv_name} (tool '{self._kin.tool.name}'; "
+                               f"frames '{self._frame_prefix}{self._kin.model.base_frame}'; "
                                f"self-collision: {len(checker.pairs)} pairs of cylinders)")
 
     def _answer(self, handler, req, res):
         try:
-            handler(self._kin, req, res)
+            handler(self._kin, req, res, self._frame_prefix)
             res.error_code.val = ErrorCodes.SUCCESS
             res.message = ""
         except RequestError as exc:
@@ -77,14 +84,15 @@ class KinematicsServer(Node):
 
     def _moveit_fk(self, req: MoveItGetPositionFK.Request, res: MoveItGetPositionFK.Response):
         res, reason = moveit_kinematics.answer(moveit_kinematics.compute_fk, self._kin, req,
-                                               res, self.get_clock().now().to_msg())
+                                               res, self.get_clock().now().to_msg(),
+                                               self._frame_prefix)
         if reason:
             self.get_logger().warning(f"compute_fk: error {res.error_code.val}: {reason}")
         return res
 
     def _moveit_ik(self, req: MoveItGetPositionIK.Request, res: MoveItGetPositionIK.Response):
         res, reason = moveit_kinematics.answer(moveit_kinematics.compute_ik, self._kin, req,
-                                               res, time.monotonic())
+                                               res, time.monotonic(), self._frame_prefix)
         if reason:
             self.get_logger().warning(f"compute_ik: error {res.error_code.val}: {reason}")
         return res

@@ -21,7 +21,8 @@ trajectory is published on
   Cancel decelerates to a stop within the limits. The result carries the execution
   time and the maximum deviation of the *simulated* tool0 (FK of ``/joint_states``,
   matched to the plan by stamp) from the programmed path.
-* A pose on ``/kr6/goal_pose`` (PoseStamped of tool0 in base_link) is a PTP there; it
+* A pose on ``/kr6/goal_pose`` (PoseStamped of tool0 in base_link: in a namespace
+  ``robot1/base_link``, parameter ``frame_prefix``) is a PTP there; it
   preempts whatever runs, smoothly: the new plan starts on a sample of the running one,
   ``START_LEAD_S`` ahead, from its state there (a running action goal is aborted with a
   message saying so); its first window goes out from the callback.
@@ -55,6 +56,7 @@ from trajectory_msgs.msg import JointTrajectory
 from kr6_description.ros.node_main import node_sleep, run_node
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
+from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
                                              path_msg, point_to_array, time_to_seconds,
                                              trajectory_cdr)
@@ -206,6 +208,7 @@ class MotionServer(Node):
             read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=0.02, to_value=2.0)])).value
         self._kin = Kinematics(tool=tool or None)
+        self._base_frame = declare_frame_prefix(self) + self._kin.model.base_frame
         self._planner = MotionPlanner(self._kin, dt=1.0 / rate)
         self._planners = {self._kin.tool.name: self._planner}
         self._checkers: dict[str, SelfCollisionChecker] = {}
@@ -344,13 +347,13 @@ class MotionServer(Node):
         plan = active.plan
         k = np.unique(np.r_[0:len(plan.t):math.ceil(len(plan.t) / MAX_PATH_POSES),
                             len(plan.t) - 1])
-        self._path_pub.publish(path_msg(self._kin.model.base_frame, active.t0,
+        self._path_pub.publish(path_msg(self._base_frame, active.t0,
                                         plan.kinematics.forward_kinematics_batch(plan.q[k])))
         k = np.unique(np.r_[0:len(plan.t):math.ceil(len(plan.t) / MAX_PLAN_POINTS),
                             len(plan.t) - 1])
         self._plan_pub.publish(trajectory_cdr(self._joint_names, active.t0, plan.t[k],
                                               plan.q[k], plan.v[k], plan.a[k],
-                                              self._kin.model.base_frame))
+                                              self._base_frame))
 
     def _planner_for(self, msgs) -> MotionPlanner:
         """The planner of the tool the segments name (one per goal; empty -> default)."""
@@ -400,9 +403,9 @@ class MotionServer(Node):
     # --- goal pose ----------------------------------------------------------------------
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         try:
-            if msg.header.frame_id not in ("", self._kin.model.base_frame):
+            if msg.header.frame_id not in ("", self._base_frame):
                 raise MotionPlanningError("INVALID_GOAL", f"frame '{msg.header.frame_id}' is "
-                                          f"not {self._kin.model.base_frame}")
+                                          f"not {self._base_frame}")
             try:
                 X = matrix_from_pose(msg.pose, field="pose")
             except MessageConversionError as exc:

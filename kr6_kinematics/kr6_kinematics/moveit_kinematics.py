@@ -10,7 +10,9 @@ FK
   ``fk_link_names`` empty -> INVALID_LINK_NAME (as MoveIt); unknown names are skipped
   and answered INVALID_LINK_NAME, the known ones still posed (as MoveIt). Poses are in
   ``base_link``, stamped now (as MoveIt); ``header.frame_id`` other than ``base_link``
-  or empty -> FRAME_TRANSFORM_FAILURE (MoveIt would look it up in tf).
+  or empty -> FRAME_TRANSFORM_FAILURE (MoveIt would look it up in tf). ``base_link``
+  is the server's ``frame_prefix`` + base_link (``robot1/base_link`` in ``/robot1``),
+  in requests and answers.
 IK
   ``group_name`` other than ``manipulator`` -> INVALID_GROUP_NAME. ``ik_link_name``
   empty -> ``tool0`` (the group's tip); link_6, flange, tool0 and every tool frame are
@@ -76,18 +78,18 @@ def _robot_state_q(model: RobotModel, state, field: str, allow_empty: bool) -> n
 
 
 def compute_fk(kin: Kinematics, req: GetPositionFK.Request, res: GetPositionFK.Response,
-               stamp: Time) -> GetPositionFK.Response:
+               stamp: Time, frame_prefix: str = "") -> GetPositionFK.Response:
     """Fill the FK response; RequestError for a bad request. A request naming some
     unknown links fills the known ones first, then raises INVALID_LINK_NAME."""
     if not req.fk_link_names:
         raise RequestError(MoveItErrorCodes.INVALID_LINK_NAME,
                            "fk_link_names: empty (name the links to pose, e.g. tool0)")
-    check_frame(req.header.frame_id, kin.model.base_frame, "header.frame_id")
+    check_frame(req.header.frame_id, frame_prefix + kin.model.base_frame, "header.frame_id")
     q = _robot_state_q(kin.model, req.robot_state, "robot_state", allow_empty=False)
     poses, links, unknown = [], [], []
     for link in req.fk_link_names:
         try:
-            pose = fk_pose(kin, q, link)
+            pose = fk_pose(kin, q, link, frame_prefix)
         except RequestError as exc:
             if exc.code != MoveItErrorCodes.INVALID_LINK_NAME:
                 raise
@@ -163,7 +165,7 @@ def _target(ik: PositionIKRequest):
 
 
 def compute_ik(kin: Kinematics, req: GetPositionIK.Request, res: GetPositionIK.Response,
-               start: float) -> GetPositionIK.Response:
+               start: float, frame_prefix: str = "") -> GetPositionIK.Response:
     """Fill the IK response; RequestError for a bad request or no solution. ``start``
     (``time.monotonic()`` s) is when the request arrived (the timeout counts from it)."""
     ik = req.ik_request
@@ -178,7 +180,7 @@ def compute_ik(kin: Kinematics, req: GetPositionIK.Request, res: GetPositionIK.R
                            "ik_request.robot_state.attached_collision_objects: attached "
                            "objects cannot be checked for collision here")
     accept = joint_constraint_filter(model, ik.constraints)
-    X = target_matrix(kin, target, field)
+    X = target_matrix(kin, target, field, frame_prefix)
     seed = _robot_state_q(model, ik.robot_state, "ik_request.robot_state", allow_empty=True)
     result = solve_ik(kin, X, seed, link or model.tool_frame)
     timeout = duration_to_seconds(ik.timeout)
@@ -188,7 +190,7 @@ def compute_ik(kin: Kinematics, req: GetPositionIK.Request, res: GetPositionIK.R
         raise RequestError(MoveItErrorCodes.NO_IK_SOLUTION, selection.reason)
     state = fill_joint_state(res.solution.joint_state, model.joint_names,
                              selection.solution.q)
-    state.header.frame_id = model.base_frame
+    state.header.frame_id = frame_prefix + model.base_frame
     return res
 
 

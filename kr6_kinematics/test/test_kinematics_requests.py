@@ -135,3 +135,29 @@ def test_a_pose_reachable_only_in_collision_is_no_ik_solution(kin, random_q):
             assert not res.solutions
             return
     pytest.fail("no pose reachable only in collision found")
+
+
+def test_a_frame_prefix_names_the_base_in_requests_and_answers(kin):
+    """A server in /robot1 answers in robot1/base_link and takes poses in it (or with no
+    frame); plain base_link names another robot's base there."""
+    q = np.array([0.2, -0.3, 0.4, 0.1, 0.5, -0.2])
+    req = GetPositionFK.Request(fk_link_names=["tool0"], robot_state=JointState(position=list(q)))
+    req.header.frame_id = "robot1/base_link"
+    res = compute_fk(kin, req, GetPositionFK.Response(), "robot1/")
+    assert res.pose_stamped[0].header.frame_id == "robot1/base_link"
+    req.header.frame_id = "base_link"
+    error = _refused(lambda *a: compute_fk(*a, "robot1/"), kin, req, GetPositionFK.Response())
+    assert error.code == ErrorCodes.FRAME_TRANSFORM_FAILURE and "robot1/base_link" in str(error)
+    pose = pose_from_matrix(kin.forward_kinematics(q, "flange"))
+    for frame in ("robot1/base_link", ""):
+        ik = _ik_request(pose, seed=q)
+        ik.pose_stamped.header.frame_id = frame
+        res = compute_ik(kin, ik, GetPositionIK.Response(), "robot1/")
+        np.testing.assert_allclose(res.solution.position, q, atol=1e-9)
+    error = _refused(lambda *a: compute_ik(*a, "robot1/"), kin, _ik_request(pose, seed=q),
+                     GetPositionIK.Response())
+    assert error.code == ErrorCodes.FRAME_TRANSFORM_FAILURE
+    ik = _ik_request(pose, seed=q)
+    ik.pose_stamped.header.frame_id = "robot1/base_link"     # the root server's base: base_link
+    error = _refused(compute_ik, kin, ik, GetPositionIK.Response())
+    assert error.code == ErrorCodes.FRAME_TRANSFORM_FAILURE

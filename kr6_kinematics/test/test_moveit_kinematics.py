@@ -320,3 +320,26 @@ def test_the_timeout_bounds_the_collision_checks(kin):
     req.ik_request.timeout = Duration(sec=0)   # no timeout
     assert mk.answer(mk.compute_ik, kin, req, GetPositionIK.Response(),
                      time.monotonic() - 100.0)[0].error_code.val == MoveItErrorCodes.SUCCESS
+
+
+def test_a_frame_prefix_names_the_base_of_fk_and_ik(kin):
+    """In /robot1 (prefix robot1/): FK answers in robot1/base_link, IK takes a pose there
+    and its solution names it; base_link alone is refused (another robot's base)."""
+    req = GetPositionFK.Request(fk_link_names=["tool0"])
+    req.header.frame_id = "robot1/base_link"
+    req.robot_state.joint_state = _joint_state(Q)
+    res, reason = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP,
+                            "robot1/")
+    assert reason == "" and res.pose_stamped[0].header.frame_id == "robot1/base_link"
+    req.header.frame_id = "base_link"
+    res, reason = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP,
+                            "robot1/")
+    assert res.error_code.val == MoveItErrorCodes.FRAME_TRANSFORM_FAILURE, reason
+    ik = _ik_request(kin, Q, Q)
+    ik.ik_request.pose_stamped.header.frame_id = "robot1/base_link"
+    res, reason = mk.answer(mk.compute_ik, kin, ik, GetPositionIK.Response(), time.monotonic(),
+                            "robot1/")
+    assert res.error_code.val == MoveItErrorCodes.SUCCESS, reason
+    assert res.solution.joint_state.header.frame_id == "robot1/base_link"
+    res, reason = _ik(kin, ik)
+    assert res.error_code.val == MoveItErrorCodes.FRAME_TRANSFORM_FAILURE, reason

@@ -200,7 +200,8 @@ class RecorderKill:
 def bag_joint_states(path: Path) -> list[tuple[int, int]]:
     """(header stamp ns, publish time ns) of every /joint_states message of a bag."""
     out = []
-    for _channel, _schema, message in bag_tools.iter_messages(path, [names.JOINT_STATES]):
+    topic = names.resolve(names.JOINT_STATES)
+    for _channel, _schema, message in bag_tools.iter_messages(path, [topic]):
         msg = deserialize_message(message.data, JointState)
         out.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
                     message.publish_time))
@@ -222,7 +223,8 @@ def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
     """Record the running stack into ``bag``, SIGKILL the recorder once the client has
     received ``record_s`` of /joint_states since the recorder subscribed, recover, compare."""
     recorder = session.start("kr6_record", args=[str(bag)])
-    recorder.wait_for_log(f"recording {names.JOINT_STATES}", timeout_s=START_TIMEOUT_S)
+    recorder.wait_for_log(f"recording {names.resolve(names.JOINT_STATES)}",
+                          timeout_s=START_TIMEOUT_S)
     ok = session.spin_until(lambda: _recorder_matched(session), START_TIMEOUT_S)
     if not ok:
         raise AssertionError(f"the recorder's subscription never matched:\n{recorder.tail()}")

@@ -37,10 +37,11 @@ class RosTestSession:
     processes: list[NodeProcess] = field(default_factory=list)
 
     def start(self, name: str, ros_args: list[str] | None = None,
-              args: list[str] | None = None) -> NodeProcess:
-        """Start a workspace node as its own process on the session's domain."""
+              args: list[str] | None = None, log_dir: Path | None = None) -> NodeProcess:
+        """Start a workspace node as its own process on the session's domain (its log in
+        ``log_dir``, default the session's)."""
         proc = NodeProcess.start(name, node_command(name, ros_args, args), self.lease.env,
-                                 self.log_dir)
+                                 log_dir or self.log_dir)
         self.processes.append(proc)
         return proc
 

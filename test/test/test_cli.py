@@ -60,7 +60,7 @@ def test_commands_against_running_servers_and_topics_after_discovery(ros):
     result, _ = ros.run_cli("topics")
     assert result.returncode == EXIT_OK, result.stderr
     listed = {line.split()[0] for line in result.stdout.splitlines()}
-    assert {names.ROBOT_DESCRIPTION, "/rosout", "/parameter_events"} <= listed, result.stdout
-    result, _ = ros.run_cli("topics", "echo", names.ROBOT_DESCRIPTION, "--timeout", "10")
+    assert {"/robot_description", "/rosout", "/parameter_events"} <= listed, result.stdout
+    result, _ = ros.run_cli("topics", "echo", "/robot_description", "--timeout", "10")
     assert result.returncode == EXIT_OK, result.stderr
     assert "<robot" in result.stdout

@@ -32,6 +32,9 @@ from kr6_system_tests.foxglove_client import FoxgloveClient, bridge_url
 #: The node publishing /robot_description (and /tf once robot_state_publisher exists).
 DESCRIPTION_NODE = "robot_state_publisher" if "robot_state_publisher" in NODE_MODULES \
     else "robot_state_publisher"
+#: The names as the bridge shows them (fully qualified, root namespace).
+JOINT_STATES, ROBOT_DESCRIPTION, TF, GOAL_POSE, COMPUTE_FK = (names.resolve(n) for n in (
+    names.JOINT_STATES, names.ROBOT_DESCRIPTION, names.TF, names.GOAL_POSE, names.COMPUTE_FK))
 START_TIMEOUT_S = 30.0
 RECEIVE_TIMEOUT_S = 20.0
 SETTLE_TIMEOUT_S = 15.0
@@ -84,7 +87,7 @@ def bridge(ros):
 
 def decoded_states(client: FoxgloveClient) -> list[JointState]:
     return [deserialize_message(r.payload, JointState)
-            for r in client.received.get(names.JOINT_STATES, [])]
+            for r in client.received.get(JOINT_STATES, [])]
 
 
 def test_joint_states_and_latched_description_reach_clients_as_on_ros(ros, bridge):
@@ -93,24 +96,24 @@ def test_joint_states_and_latched_description_reach_clients_as_on_ros(ros, bridg
     ros.start("sim_robot")
     ros_states: dict[int, list[float]] = {}
     ros_urdf: list[String] = []
-    ros.node.create_subscription(JointState, names.JOINT_STATES, lambda m: ros_states.__setitem__(
+    ros.node.create_subscription(JointState, JOINT_STATES, lambda m: ros_states.__setitem__(
         stamp_ns(m.header.stamp), list(m.position)), qos.RECORDER)   # deep: spun later
-    ros.node.create_subscription(String, names.ROBOT_DESCRIPTION, ros_urdf.append, qos.LATCHED)
+    ros.node.create_subscription(String, ROBOT_DESCRIPTION, ros_urdf.append, qos.LATCHED)
     client = bridge.open(url)
     assert client.server_info["supportedEncodings"] == ["cdr", "json"]
-    client.wait_for_channels([names.JOINT_STATES, names.ROBOT_DESCRIPTION], START_TIMEOUT_S)
+    client.wait_for_channels([JOINT_STATES, ROBOT_DESCRIPTION], START_TIMEOUT_S)
     definitions = MessageDefinitions()
-    for topic, type_name in ((names.JOINT_STATES, "sensor_msgs/msg/JointState"),
-                             (names.ROBOT_DESCRIPTION, "std_msgs/msg/String")):
+    for topic, type_name in ((JOINT_STATES, "sensor_msgs/msg/JointState"),
+                             (ROBOT_DESCRIPTION, "std_msgs/msg/String")):
         channel = client.channels[topic]
         assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == \
             ("cdr", "ros2msg", type_name)
         assert channel["schema"] == definitions.get(type_name).text
     ros.spin_until(lambda: len(ros_states) > 0, START_TIMEOUT_S)
-    client.subscribe(names.JOINT_STATES)
-    client.subscribe(names.ROBOT_DESCRIPTION)
-    assert client.poll_until(lambda: len(client.received.get(names.JOINT_STATES, []))
-                             >= MIN_MESSAGES and names.ROBOT_DESCRIPTION in client.received,
+    client.subscribe(JOINT_STATES)
+    client.subscribe(ROBOT_DESCRIPTION)
+    assert client.poll_until(lambda: len(client.received.get(JOINT_STATES, []))
+                             >= MIN_MESSAGES and ROBOT_DESCRIPTION in client.received,
                              RECEIVE_TIMEOUT_S), client.received.keys()
     states = decoded_states(client)
     last = stamp_ns(states[-1].header.stamp)
@@ -123,15 +126,15 @@ def test_joint_states_and_latched_description_reach_clients_as_on_ros(ros, bridg
         assert list(state.position) == ros_states[stamp_ns(state.header.stamp)]
         assert list(state.name) == [f"joint_a{i}" for i in range(1, 7)]
     urdfs = [deserialize_message(r.payload, String).data
-             for r in client.received[names.ROBOT_DESCRIPTION]]
+             for r in client.received[ROBOT_DESCRIPTION]]
     assert urdfs and set(urdfs) == {ros_urdf[0].data} and "<robot" in urdfs[0], \
         "the latched description (maybe repeated for a later subscriber), as on ROS"
 
     late = bridge.open(url)                   # joins while the topic is subscribed
-    late.wait_for_channels([names.ROBOT_DESCRIPTION], START_TIMEOUT_S)
-    late.subscribe(names.ROBOT_DESCRIPTION)
-    assert late.poll_until(lambda: names.ROBOT_DESCRIPTION in late.received, RECEIVE_TIMEOUT_S)
-    got = deserialize_message(late.received[names.ROBOT_DESCRIPTION][0].payload, String)
+    late.wait_for_channels([ROBOT_DESCRIPTION], START_TIMEOUT_S)
+    late.subscribe(ROBOT_DESCRIPTION)
+    assert late.poll_until(lambda: ROBOT_DESCRIPTION in late.received, RECEIVE_TIMEOUT_S)
+    got = deserialize_message(late.received[ROBOT_DESCRIPTION][0].payload, String)
     assert got.data == ros_urdf[0].data
 
 
@@ -150,14 +153,14 @@ def test_tf_reaches_clients_as_on_ros(ros, bridge):
             r, p = t.transform.rotation, t.transform.translation
             ros_tf[(stamp_ns(t.header.stamp), t.child_frame_id)] = (p.x, p.y, p.z, r.x, r.y,
                                                                     r.z, r.w)
-    ros.node.create_subscription(TFMessage, names.TF, on_tf, qos.RECORDER)
+    ros.node.create_subscription(TFMessage, TF, on_tf, qos.RECORDER)
     client = bridge.open(url)
-    client.wait_for_channels([names.TF], START_TIMEOUT_S)
+    client.wait_for_channels([TF], START_TIMEOUT_S)
     assert ros.spin_until(lambda: len(ros_tf) > 0, START_TIMEOUT_S)
-    client.subscribe(names.TF)
-    assert client.poll_until(lambda: len(client.received.get(names.TF, [])) >= 50,
+    client.subscribe(TF)
+    assert client.poll_until(lambda: len(client.received.get(TF, [])) >= 50,
                              RECEIVE_TIMEOUT_S)
-    got = [deserialize_message(r.payload, TFMessage) for r in client.received[names.TF]]
+    got = [deserialize_message(r.payload, TFMessage) for r in client.received[TF]]
     last = max(stamp_ns(t.header.stamp) for m in got for t in m.transforms)
     assert ros.spin_until(lambda: max(k[0] for k in ros_tf) >= last, RECEIVE_TIMEOUT_S)
     first_ros = min(k[0] for k in ros_tf)
@@ -179,13 +182,13 @@ def test_goal_pose_published_by_a_client_moves_the_robot_there(ros, bridge):
         ros.start(name)
     kin = Kinematics()
     client = bridge.open(url)
-    client.wait_for_channels([names.JOINT_STATES, names.GOAL_POSE], START_TIMEOUT_S)
-    client.subscribe(names.JOINT_STATES)
-    assert client.poll_until(lambda: len(client.received.get(names.JOINT_STATES, [])) > 10,
+    client.wait_for_channels([JOINT_STATES, GOAL_POSE], START_TIMEOUT_S)
+    client.subscribe(JOINT_STATES)
+    assert client.poll_until(lambda: len(client.received.get(JOINT_STATES, [])) > 10,
                              RECEIVE_TIMEOUT_S)
 
     def q() -> np.ndarray:
-        return np.array(deserialize_message(client.received[names.JOINT_STATES][-1].payload,
+        return np.array(deserialize_message(client.received[JOINT_STATES][-1].payload,
                                             JointState).position)
 
     def go(X_goal: np.ndarray, channel: int, payload: bytes) -> None:
@@ -210,7 +213,7 @@ def test_goal_pose_published_by_a_client_moves_the_robot_there(ros, bridge):
     X_cdr[:3, 3] += [0.1, -0.15, -0.1]
     goal = PoseStamped(pose=pose_from_matrix(X_cdr))
     goal.header.frame_id = "base_link"
-    go(X_cdr, client.advertise(names.GOAL_POSE, "geometry_msgs/msg/PoseStamped"),
+    go(X_cdr, client.advertise(GOAL_POSE, "geometry_msgs/msg/PoseStamped"),
        serialize(goal))
 
     X_json = X_cdr.copy()
@@ -220,16 +223,16 @@ def test_goal_pose_published_by_a_client_moves_the_robot_there(ros, bridge):
                "pose": {"position": {"x": p.position.x, "y": p.position.y, "z": p.position.z},
                         "orientation": {"x": p.orientation.x, "y": p.orientation.y,
                                         "z": p.orientation.z, "w": p.orientation.w}}}
-    go(X_json, client.advertise(names.GOAL_POSE, "geometry_msgs/PoseStamped", "json"),
+    go(X_json, client.advertise(GOAL_POSE, "geometry_msgs/PoseStamped", "json"),
        json.dumps(as_json).encode())
 
     request = GetPositionFK.Request()
     request.robot_state.position = q().tolist()
-    response = deserialize_message(client.call_service(names.COMPUTE_FK, serialize(request)),
+    response = deserialize_message(client.call_service(COMPUTE_FK, serialize(request)),
                                    GetPositionFK.Response)
     X_fk = matrix_from_pose(response.pose_stamped[0].pose)
     np.testing.assert_allclose(X_fk, kin.forward_kinematics(q()), atol=1e-9)
-    assert client.services[names.COMPUTE_FK]["type"] == "kr6_interfaces/srv/GetPositionFK"
+    assert client.services[COMPUTE_FK]["type"] == "kr6_interfaces/srv/GetPositionFK"
 
     params = client.get_parameters(["/sim_robot.clock", "/sim_robot.publish_rate"])
     assert params == {"/sim_robot.clock": "realtime", "/sim_robot.publish_rate": 250.0}
@@ -242,12 +245,12 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     ros.start("sim_robot")
     fast, slow = bridge.open(url), bridge.open(url, max_queue=1)
     for client in (fast, slow):
-        client.wait_for_channels([names.JOINT_STATES], START_TIMEOUT_S)
-        client.subscribe(names.JOINT_STATES)
+        client.wait_for_channels([JOINT_STATES], START_TIMEOUT_S)
+        client.subscribe(JOINT_STATES)
     for client in (fast, slow):
-        assert client.poll_until(lambda: len(client.received.get(names.JOINT_STATES, [])) >
+        assert client.poll_until(lambda: len(client.received.get(JOINT_STATES, [])) >
                                  50, RECEIVE_TIMEOUT_S)
-    start = len(fast.received[names.JOINT_STATES])
+    start = len(fast.received[JOINT_STATES])
     fast.poll_for(SLOW_S)                         # the slow client reads nothing meanwhile
     window = decoded_states(fast)[start:]
     stamps = np.array([stamp_ns(s.header.stamp) for s in window])
@@ -256,9 +259,9 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     # the rate this client receives is the publish rate.
     assert len(window) == expected and contiguous(stamps)
     assert (stamps[-1] - stamps[0]) * 1e-9 >= (1 - RATE_TOL) * SLOW_S - 0.1
-    before = len(slow.received[names.JOINT_STATES])
+    before = len(slow.received[JOINT_STATES])
     slow.poll_for(1.0)                            # still connected, still served
-    assert len(slow.received[names.JOINT_STATES]) > before
+    assert len(slow.received[JOINT_STATES]) > before
 
 
 def test_a_client_that_does_not_read_loses_its_oldest_and_the_loss_is_reported(ros, bridge):

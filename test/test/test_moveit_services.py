@@ -201,23 +201,27 @@ def test_every_bad_request_gets_its_error_code(server):
 
 
 def test_the_services_follow_a_namespace_and_a_remap(ros):
-    """Relative names: ``__ns`` moves both under the namespace (beside a real
-    move_group's), a remap renames one; /kr6/... stay where they are."""
+    """Relative names: ``__ns`` moves them under the namespace (beside a real
+    move_group's), kr6's own too, a remap renames one; the frames are the namespace's
+    (``twin/base_link``)."""
     proc = ros.start("kinematics_server", ["-r", "__ns:=/twin", "-r", "compute_fk:=fk"])
     ik = ros.node.create_client(GetPositionIK, "/twin/compute_ik")
     fk = ros.node.create_client(GetPositionFK, "/twin/fk")
-    kr6 = ros.node.create_client(Kr6GetPositionIK, names.COMPUTE_IK)
+    kr6 = ros.node.create_client(Kr6GetPositionIK, "/twin/kr6/compute_ik")
     for client in (ik, fk, kr6):
         ros.wait_for_service(client, proc)
     assert ros.spin_until(lambda: ("kinematics_server", "/twin") in
                           ros.node.get_node_names_and_namespaces(), CALL_TIMEOUT_S)
     served = {name for name, _ in ros.node.get_service_names_and_types_by_node(
         "kinematics_server", "/twin")}
-    assert {"/twin/compute_ik", "/twin/fk", names.COMPUTE_FK, names.COMPUTE_IK} <= served
-    assert not served & {"/compute_ik", "/compute_fk", "/twin/compute_fk"}
+    assert {"/twin/compute_ik", "/twin/fk", "/twin/kr6/compute_fk",
+            "/twin/kr6/compute_ik"} <= served
+    assert not served & {"/compute_ik", "/compute_fk", "/twin/compute_fk", "/kr6/compute_fk"}
     client = MoveItClient.__new__(MoveItClient)
     client.ros, client.fk_client, client.ik_client = ros, fk, ik
-    target = client.fk(Q_FOLDED).pose_stamped[0]
+    assert client.fk(Q_FOLDED).error_code.val == MoveItErrorCodes.FRAME_TRANSFORM_FAILURE
+    target = client.fk(Q_FOLDED, frame="twin/base_link").pose_stamped[0]
+    assert target.header.frame_id == "twin/base_link"
     assert client.ik(client.ik_request(target, Q_FOLDED)).error_code.val == \
         MoveItErrorCodes.SUCCESS
     assert proc.alive(), proc.tail()

@@ -59,6 +59,6 @@ def test_every_message_published_after_the_recorder_is_ready_is_in_the_bag(ros, 
     with open(bag, "rb") as stream:
         decoded = [(channel.topic, msg) for _s, channel, _m, msg in make_reader(
             stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
-    assert [m.pose.position.x for t, m in decoded if t == names.GOAL_POSE] == \
+    assert [m.pose.position.x for t, m in decoded if t == names.resolve(names.GOAL_POSE)] == \
         [float(k) for k in range(SENT)]
     assert [m.data for t, m in decoded if t == LATE_TOPIC] == [str(k) for k in range(SENT)]

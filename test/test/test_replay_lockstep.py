@@ -17,6 +17,9 @@ from kr6_description.ros.client import subscribers_matched
 from kr6_dynamics.dynamics import Dynamics
 
 COMMANDS = 200
+#: The topics as the recorder and the bag name them.
+EFFORT_COMMAND, JOINT_STATES = (names.resolve(n) for n in (names.EFFORT_COMMAND,
+                                                             names.JOINT_STATES))
 START_TIMEOUT_S = 30.0
 REPLAY_TIMEOUT_S = 60.0
 Q_START = np.array([0.0, 0.0, 0.0, 0.0, math.pi / 2, 0.0])
@@ -50,8 +53,8 @@ def _wait_sim(ros, proc, pub=None) -> list[JointState]:
 def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
     bag = tmp_path / "lockstep.mcap"
     sim = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
-    recorder = ros.start("kr6_record", args=[str(bag), "--topics", names.EFFORT_COMMAND,
-                                              names.JOINT_STATES])
+    recorder = ros.start("kr6_record", args=[str(bag), "--topics", EFFORT_COMMAND,
+                                              JOINT_STATES])
     recorder.wait_for_log("recording to", timeout_s=START_TIMEOUT_S)
     pub = ros.node.create_publisher(Float64MultiArray, names.EFFORT_COMMAND, qos.COMMAND)
     states = _wait_sim(ros, sim, pub)
@@ -59,7 +62,7 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
     # own side of the match: a reader drops what comes before it knows the writer)
     assert ros.spin_until(lambda: subscribers_matched(ros.node, pub, at_least=2) and all(
         f"{topic}: 1 publisher(s) matched" in recorder.tail(50)
-        for topic in (names.EFFORT_COMMAND, names.JOINT_STATES)), START_TIMEOUT_S), \
+        for topic in (EFFORT_COMMAND, JOINT_STATES)), START_TIMEOUT_S), \
         recorder.tail()
     rng = np.random.default_rng(42)
     g = Dynamics().gravity_torques(Q_START)
@@ -75,8 +78,8 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
     with open(bag, "rb") as stream:
         decoded = [(channel.topic, msg) for _s, channel, _m, msg in make_reader(
             stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
-    recorded = [msg for topic, msg in decoded if topic == names.JOINT_STATES]
-    commands = [msg for topic, msg in decoded if topic == names.EFFORT_COMMAND]
+    recorded = [msg for topic, msg in decoded if topic == JOINT_STATES]
+    commands = [msg for topic, msg in decoded if topic == EFFORT_COMMAND]
     assert len(commands) == COMMANDS
     recorded_states = [(tuple(m.position), tuple(m.velocity), tuple(m.effort))
                        for m in recorded][-COMMANDS:]
@@ -85,7 +88,7 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
     fresh = ros.start("sim_robot", ros_args=["-p", "clock:=lockstep"])
     replayed = _wait_sim(ros, fresh)
     # the player waits itself until the sim's command subscription is matched
-    player = ros.start("kr6_replay", args=[str(bag), "--topics", names.EFFORT_COMMAND])
+    player = ros.start("kr6_replay", args=[str(bag), "--topics", EFFORT_COMMAND])
     assert ros.spin_until(lambda: len(replayed) >= COMMANDS or not fresh.alive(),
                           REPLAY_TIMEOUT_S), player.tail() + fresh.tail()
     ros.spin_for(0.5)

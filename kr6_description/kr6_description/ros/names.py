@@ -1,43 +1,64 @@
-"""Names on the wire: the kr6 contract other ROS nodes program against."""
+"""Names on the wire: the kr6 contract other ROS nodes program against.
 
-JOINT_STATES = "/joint_states"
-ROBOT_DESCRIPTION = "/robot_description"
-GOAL_POSE = "/kr6/goal_pose"
-EFFORT_COMMAND = "/kr6/effort_command"
-PLANNED_TRAJECTORY = "/kr6/planned_trajectory"
+Every name a node creates is relative (as robot_state_publisher's ``joint_states`` and
+``robot_description`` and ros2_controllers' ``joint_trajectory_controller/...``), so a
+stack started in a namespace (``-r __ns:=/robot1``, ``./kr6 up --namespace robot1``)
+has them under it: ``/robot1/joint_states``, ``/robot1/kr6/compute_ik``. In the root
+namespace they resolve to the names of the un-namespaced contract (``/joint_states``,
+``/kr6/compute_ik``). Only tf and the clock stay absolute, as in ROS: ``/tf`` and
+``/tf_static`` are shared by every robot, whose frames carry a prefix instead
+(:func:`frame_prefix`: ``robot1/base_link``), and ``/clock`` is the one clock of a
+graph.
+
+No rclpy here: these are strings and string functions.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+JOINT_STATES = "joint_states"
+ROBOT_DESCRIPTION = "robot_description"
+GOAL_POSE = "kr6/goal_pose"
+EFFORT_COMMAND = "kr6/effort_command"
+PLANNED_TRAJECTORY = "kr6/planned_trajectory"
 #: tool0 along the planned trajectory (nav_msgs/Path, base_link): what viewers draw.
-PLANNED_TOOL_PATH = "/kr6/planned_tool_path"
+PLANNED_TOOL_PATH = "kr6/planned_tool_path"
 TF = "/tf"
 TF_STATIC = "/tf_static"
 CLOCK = "/clock"
 
-COMPUTE_FK = "/kr6/compute_fk"
-COMPUTE_IK = "/kr6/compute_ik"
-COMPUTE_INVERSE_DYNAMICS = "/kr6/compute_inverse_dynamics"
+COMPUTE_FK = "kr6/compute_fk"
+COMPUTE_IK = "kr6/compute_ik"
+COMPUTE_INVERSE_DYNAMICS = "kr6/compute_inverse_dynamics"
 #: move_group's kinematics services (moveit_msgs types), relative like move_group's own
 #: so that a namespace or a remap moves them (e.g. next to a real move_group).
 MOVEIT_COMPUTE_FK = "compute_fk"
 MOVEIT_COMPUTE_IK = "compute_ik"
-EXECUTE_MOTION = "/kr6/execute_motion"
+EXECUTE_MOTION = "kr6/execute_motion"
 
-SIM_RESET = "/kr6/sim/reset"
-SIM_SET_STATE = "/kr6/sim/set_state"
+SIM_RESET = "kr6/sim/reset"
+SIM_SET_STATE = "kr6/sim/set_state"
 
-#: The joint_trajectory_controller hosted by sim_robot (ros2_controllers' names,
-#: relative so that a namespaced stack keeps them under its namespace).
+#: The joint_trajectory_controller hosted by sim_robot (ros2_controllers' names).
 JTC = "joint_trajectory_controller"
 JTC_FOLLOW_JOINT_TRAJECTORY = f"{JTC}/follow_joint_trajectory"
 JTC_JOINT_TRAJECTORY = f"{JTC}/joint_trajectory"
 JTC_CONTROLLER_STATE = f"{JTC}/controller_state"
-BRIDGE_STATUS = "/kr6/bridge/status"
-SIM_STATUS = "/kr6/sim/status"
+BRIDGE_STATUS = "kr6/bridge/status"
+SIM_STATUS = "kr6/sim/status"
 
 #: Topics that command the robot (a replay into a lock-step sim_robot waits for their
-#: subscriber: each message is a step), as recorded in bags.
-ROBOT_COMMANDS = (EFFORT_COMMAND, f"/{JTC_JOINT_TRAJECTORY}")
+#: subscriber: each message is a step), as recorded in bags (under any namespace).
+ROBOT_COMMANDS = (EFFORT_COMMAND, JTC_JOINT_TRAJECTORY)
 
-#: Type of every topic of the contract (the recorder subscribes to these from its start;
-#: ``qos.TOPIC_QOS`` has the profile each is published with).
+#: The frame that places every robot's base_link (robot_state_publisher's
+#: ``world_frame`` in a namespaced stack).
+WORLD_FRAME = "world"
+
+#: Type of every topic of the contract, by its name as a node creates it (the recorder
+#: subscribes to these from its start, :func:`contract_topics`; ``qos.TOPIC_QOS`` has
+#: the profile each is published with).
 TOPIC_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     ROBOT_DESCRIPTION: "std_msgs/msg/String",
@@ -45,11 +66,50 @@ TOPIC_TYPES = {
     EFFORT_COMMAND: "std_msgs/msg/Float64MultiArray",
     PLANNED_TRAJECTORY: "trajectory_msgs/msg/JointTrajectory",
     PLANNED_TOOL_PATH: "nav_msgs/msg/Path",
-    f"/{JTC_JOINT_TRAJECTORY}": "trajectory_msgs/msg/JointTrajectory",
-    f"/{JTC_CONTROLLER_STATE}": "control_msgs/msg/JointTrajectoryControllerState",
+    JTC_JOINT_TRAJECTORY: "trajectory_msgs/msg/JointTrajectory",
+    JTC_CONTROLLER_STATE: "control_msgs/msg/JointTrajectoryControllerState",
     TF: "tf2_msgs/msg/TFMessage",
     TF_STATIC: "tf2_msgs/msg/TFMessage",
     CLOCK: "rosgraph_msgs/msg/Clock",
     SIM_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
     BRIDGE_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
 }
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """The fully qualified name of ``name`` in ``namespace`` (ROS's rule: an absolute
+    name stays, a relative one is appended): ``resolve("joint_states", "/robot1")`` is
+    ``/robot1/joint_states``, ``resolve("/tf", "/robot1")`` is ``/tf``."""
+    if name.startswith("/"):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def frame_prefix(namespace: str) -> str:
+    """The tf frame prefix of a stack in ``namespace``: ``""`` in ``/``, ``"robot1/"`` in
+    ``/robot1``, ``"cell/robot1/"`` in ``/cell/robot1``."""
+    inner = namespace.strip("/")
+    return f"{inner}/" if inner else ""
+
+
+def contract_topics(namespaces: Iterable[str] = ("/",)) -> dict[str, str]:
+    """Fully qualified topic name -> type of the contract's topics of the stacks in
+    ``namespaces``; the absolute ones (``/tf``, ``/tf_static``, ``/clock``) once."""
+    return {resolve(name, ns): type_name for ns in namespaces
+            for name, type_name in TOPIC_TYPES.items()}
+
+
+def split(topic: str, contract: Iterable[str] = TOPIC_TYPES) -> tuple[str, str] | None:
+    """(namespace, contract name) of a fully qualified ``topic`` that is a name of
+    ``contract`` in some namespace (``/robot1/joint_states`` -> ``("/robot1",
+    "joint_states")``, ``/joint_states`` -> ``("/", "joint_states")``), else None; the
+    longest contract name that matches wins."""
+    best: tuple[str, str] | None = None
+    for name in contract:
+        if name.startswith("/"):
+            if topic == name:
+                return "/", name
+            continue
+        if topic.endswith(f"/{name}") and (best is None or len(name) > len(best[1])):
+            best = (topic[:-len(name) - 1] or "/", name)
+    return best

@@ -69,8 +69,9 @@ SERVICES = QoSProfile(depth=SERVICE_DEPTH, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
-#: The profile each topic of ``names.TOPIC_TYPES`` is published with (a subscriber that
-#: must be in place before the publishers, such as the recorder, subscribes to match).
+#: The profile each topic of ``names.TOPIC_TYPES`` is published with, by contract name
+#: (in any namespace: ``names.split``); a subscriber that must be in place before the
+#: publishers, such as the recorder, subscribes to match.
 TOPIC_QOS = {
     names.JOINT_STATES: STATE,
     names.ROBOT_DESCRIPTION: LATCHED,
@@ -81,8 +82,8 @@ TOPIC_QOS = {
     names.TF: TF,
     names.TF_STATIC: TF_STATIC,
     names.CLOCK: CLOCK,
-    f"/{names.JTC_JOINT_TRAJECTORY}": COMMAND,
-    f"/{names.JTC_CONTROLLER_STATE}": STATE,
+    names.JTC_JOINT_TRAJECTORY: COMMAND,
+    names.JTC_CONTROLLER_STATE: STATE,
     names.SIM_STATUS: STATE,
     names.BRIDGE_STATUS: STATE,
 }
