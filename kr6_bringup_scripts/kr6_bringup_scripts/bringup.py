@@ -5,6 +5,13 @@ is ready â€” its service answers, ``/joint_states`` flows, the URDF is latched â
 status table and returns 0, or non-zero with the failing node's last log lines. The
 run directory (``runs/<timestamp>-up/``, ``runs/current`` points at the newest) holds
 one log per node and ``state.json`` that ``status`` and ``down`` read.
+
+``up --namespace robot1`` starts the robot's nodes in ``/robot1`` (names
+``/robot1/joint_states`` ..., frames ``robot1/base_link`` ... placed in ``world``);
+``up --robots N`` starts N such stacks, ``/robot1`` .. ``/robotN``, their bases ``--spacing``
+apart along world's y axis. One foxglove_bridge (and one recorder) serves them all, from
+the root namespace. Nodes of a namespace are named ``robot1/sim_robot`` in the table and
+in ``--param`` (``--param sim_robot:...`` sets it for every robot).
 """
 
 from __future__ import annotations
@@ -21,9 +28,14 @@ from typing import Callable
 
 from kr6_bringup_scripts.domain import DomainLease, lease_domain, ros_environment
 from kr6_bringup_scripts.processes import (NodeProcess, node_command, pid_alive, stop_pid)
+from kr6_description.ros.names import normalize_namespace
 
 STACK = ("robot_state_publisher", "kinematics_server", "dynamics_server",
          "sim_robot", "motion_server", "foxglove_bridge")
+#: Nodes that serve the whole graph, started once in the root namespace.
+SHARED = ("foxglove_bridge", "kr6_record")
+#: ``--robots``: base_link of robot k+1 is k times this far along world's y axis (m).
+DEFAULT_SPACING_M = 2.0
 READY_TIMEOUT_S = 30.0
 #: A readiness request unanswered this long (s) is sent again.
 READY_RESEND_S = 1.0
@@ -44,8 +56,27 @@ class NodeRecord:
     ready_s: float | None = None
 
 
-def _ready_checks(names: list[str], record_file: str | None):
-    """A probe node on the domain and one readiness predicate per node."""
+@dataclass(frozen=True)
+class StackNode:
+    """One node to start: its name and namespace; ``key`` names it in the table."""
+
+    name: str
+    namespace: str = "/"
+
+    @property
+    def key(self) -> str:
+        prefix = self.namespace.strip("/")
+        return f"{prefix}/{self.name}" if prefix else self.name
+
+
+def stack_nodes(names: list[str], namespaces: list[str]) -> list[StackNode]:
+    """The nodes of ``names`` in every namespace; the shared ones once, in the root."""
+    nodes = [StackNode(n, ns) for ns in namespaces for n in names if n not in SHARED]
+    return nodes + [StackNode(n) for n in names if n in SHARED]
+
+
+def _ready_checks(nodes: list[StackNode], record_file: str | None):
+    """A probe node on the domain and one readiness predicate per node (by key)."""
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.context import Context
@@ -64,14 +95,14 @@ def _ready_checks(names: list[str], record_file: str | None):
     node = rclpy.create_node("kr6_bringup_probe", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    seen = {"urdf": False, "joint_states": False, "bridge": False}
-    node.create_subscription(String, wire.ROBOT_DESCRIPTION,
-                             lambda _m: seen.__setitem__("urdf", True), qos.LATCHED)
-    node.create_subscription(JointState, wire.JOINT_STATES,
-                             lambda _m: seen.__setitem__("joint_states", True), qos.STATE)
-    node.create_subscription(DiagnosticArray, wire.BRIDGE_STATUS,
-                             lambda _m: seen.__setitem__("bridge", True), qos.STATE)
+    seen: dict[str, bool] = {}
     pending: dict[str, tuple] = {}
+
+    def received(msg_type, topic: str, profile) -> Callable[[], bool]:
+        seen[topic] = False
+        node.create_subscription(msg_type, topic, lambda _m: seen.__setitem__(topic, True),
+                                 profile)
+        return lambda: seen[topic]
 
     def service_answers(srv_type, srv_name: str) -> Callable[[], bool]:
         client = node.create_client(srv_type, srv_name)
@@ -90,32 +121,52 @@ def _ready_checks(names: list[str], record_file: str | None):
             return False
         return check
 
-    motion = ActionClient(node, ExecuteMotion, wire.EXECUTE_MOTION)
-    checks: dict[str, Callable[[], bool]] = {
-        "robot_state_publisher": lambda: seen["urdf"],
-        "kinematics_server": service_answers(GetPositionFK, wire.COMPUTE_FK),
-        "dynamics_server": service_answers(GetInverseDynamics, wire.COMPUTE_INVERSE_DYNAMICS),
-        "sim_robot": lambda: seen["joint_states"],
-        "motion_server": motion.server_is_ready,
-        "foxglove_bridge": lambda: seen["bridge"],
-        "kr6_record": lambda: record_file is not None and any(
-            Path(record_file).parent.glob(Path(record_file).stem + "*")),
-    }
+    def check(stack_node: StackNode) -> Callable[[], bool]:
+        def resolve(name: str) -> str:
+            return wire.resolve(name, stack_node.namespace)
+        if stack_node.name == "robot_state_publisher":
+            return received(String, resolve(wire.ROBOT_DESCRIPTION), qos.LATCHED)
+        if stack_node.name == "kinematics_server":
+            return service_answers(GetPositionFK, resolve(wire.COMPUTE_FK))
+        if stack_node.name == "dynamics_server":
+            return service_answers(GetInverseDynamics, resolve(wire.COMPUTE_INVERSE_DYNAMICS))
+        if stack_node.name == "sim_robot":
+            return received(JointState, resolve(wire.JOINT_STATES), qos.STATE)
+        if stack_node.name == "motion_server":
+            return ActionClient(node, ExecuteMotion, resolve(wire.EXECUTE_MOTION)
+                                ).server_is_ready
+        if stack_node.name == "foxglove_bridge":
+            return received(DiagnosticArray, resolve(wire.BRIDGE_STATUS), qos.STATE)
+        return lambda: record_file is not None and any(
+            Path(record_file).parent.glob(Path(record_file).stem + "*"))
+
+    checks = {n.key: check(n) for n in nodes}
 
     def close() -> None:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    return executor, {n: checks[n] for n in names}, close
+    return executor, checks, close
+
+
+def base_poses(namespaces: list[str], spacing_m: float) -> dict[str, list[float]]:
+    """base_link of each robot in world (x y z roll pitch yaw): robot k+1 at
+    ``k * spacing_m`` along y; nothing for the root namespace (no world frame)."""
+    return {ns: [0.0, k * spacing_m, 0.0, 0.0, 0.0, 0.0]
+            for k, ns in enumerate(namespaces) if ns != "/"}
 
 
 def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Path,
        foreground: bool = False, ready_timeout_s: float = READY_TIMEOUT_S,
-       params: dict[str, list[str]] | None = None) -> int:
+       params: dict[str, list[str]] | None = None, namespaces: list[str] | None = None,
+       spacing_m: float = DEFAULT_SPACING_M) -> int:
     """Start the stack; returns the process exit code (0 = everything ready).
 
-    ``params`` maps a node name to its ``name:=value`` ROS parameter overrides.
+    ``params`` maps a node name (every namespace's) or key (``robot1/sim_robot``) to its
+    ``name:=value`` ROS parameter overrides; ``namespaces`` (default the root) are the
+    robots, placed ``spacing_m`` apart in world.
     """
+    namespaces = namespaces or ["/"]
     lease: DomainLease | None = None
     if domain_id is None and "ROS_DOMAIN_ID" not in os.environ:
         lease = lease_domain()
@@ -127,41 +178,51 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
-    all_names = list(names) + (["kr6_record"] if record else [])
+    nodes = stack_nodes(list(names) + (["kr6_record"] if record else []), namespaces)
+    poses = base_poses(namespaces, spacing_m)
     keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
-    procs: list[NodeProcess] = []
+    procs: dict[str, NodeProcess] = {}
     t0 = time.monotonic()
-    for name in all_names:
-        args = [record] if name == "kr6_record" else None
-        ros_args = [x for p in (params or {}).get(name, []) for x in ("-p", p)]
-        procs.append(NodeProcess.start(name, node_command(name, ros_args, args), env, log_dir,
-                                       detach=not foreground, pass_fds=keep_lease))
-    executor, checks, close = _ready_checks(all_names, record)
-    records = {p.name: NodeRecord(p.name, p.pid, str(p.log_path)) for p in procs}
+    for n in nodes:
+        args = None
+        if n.name == "kr6_record":
+            args = [record, *(x for ns in namespaces if ns != "/" for x in ("--namespace", ns))]
+        overrides = list((params or {}).get(n.name, [])) + list((params or {}).get(n.key, []))
+        ros_args = [x for p in overrides for x in ("-p", p)]
+        if n.namespace != "/":
+            ros_args = ["-r", f"__ns:={n.namespace}", *ros_args]
+            if n.name == "robot_state_publisher" and not any(
+                    p.startswith("base_pose:=") for p in overrides):
+                ros_args += ["-p", f"base_pose:={poses[n.namespace]}"]
+        procs[n.key] = NodeProcess.start(
+            n.name, node_command(n.name, ros_args, args), env,
+            log_dir / n.namespace.strip("/") if n.namespace != "/" else log_dir,
+            detach=not foreground, pass_fds=keep_lease)
+    executor, checks, close = _ready_checks(nodes, record)
+    records = {key: NodeRecord(key, p.pid, str(p.log_path)) for key, p in procs.items()}
     failed: list[str] = []
     try:
         deadline = t0 + ready_timeout_s
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            for proc in procs:
-                rec = records[proc.name]
-                if rec.ready_s is None and checks[proc.name]():
+            for key, rec in records.items():
+                if rec.ready_s is None and checks[key]():
                     rec.ready_s = time.monotonic() - t0
-            dead = [p.name for p in procs if not p.alive()]
+            dead = [key for key, p in procs.items() if not p.alive()]
             if dead or all(r.ready_s is not None for r in records.values()):
                 break
         failed = [n for n, r in records.items() if r.ready_s is None]
     finally:
         close()
-    _write_state(run_dir, domain_id, list(records.values()), record)
+    _write_state(run_dir, domain_id, list(records.values()), record, namespaces)
     print_table(list(records.values()), domain_id)
     if failed:
-        for proc in procs:
-            if proc.name in failed:
-                print(f"\n--- {proc.name} did not come up within {ready_timeout_s:.0f} s "
+        for key, proc in procs.items():
+            if key in failed:
+                print(f"\n--- {key} did not come up within {ready_timeout_s:.0f} s "
                       f"({'exited' if not proc.alive() else 'still running'}); last log lines:"
                       f"\n{proc.tail()}", file=sys.stderr)
-        for proc in procs:
+        for proc in procs.values():
             proc.stop()
         return 1
     if foreground:
@@ -169,17 +230,17 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     return 0
 
 
-def _foreground(procs: list[NodeProcess]) -> int:
+def _foreground(procs: dict[str, NodeProcess]) -> int:
     print("stack running in the foreground: Ctrl-C stops every node", flush=True)
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("now", True))
     try:
-        while not stop["now"] and all(p.alive() for p in procs):
+        while not stop["now"] and all(p.alive() for p in procs.values()):
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
-    dead = [p.name for p in procs if not p.alive()]
-    for proc in reversed(procs):
+    dead = [key for key, p in procs.items() if not p.alive()]
+    for proc in reversed(list(procs.values())):
         proc.stop()
     if dead:
         print(f"stopped because {', '.join(dead)} exited", file=sys.stderr)
@@ -188,9 +249,9 @@ def _foreground(procs: list[NodeProcess]) -> int:
 
 
 def _write_state(run_dir: Path, domain_id: int, records: list[NodeRecord],
-                 record: str | None) -> None:
+                 record: str | None, namespaces: list[str]) -> None:
     state = {"domain_id": domain_id, "record": record, "started": time.time(),
-             "nodes": [asdict(r) for r in records]}
+             "namespaces": namespaces, "nodes": [asdict(r) for r in records]}
     (run_dir / "state.json").write_text(json.dumps(state, indent=2))
     current = run_dir.parent / "current"
     if current.is_symlink() or current.exists():
@@ -271,7 +332,16 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--run-dir", type=Path, help="where logs and state go")
     p_up.add_argument("--timeout", type=float, default=READY_TIMEOUT_S)
     p_up.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
-                      help="a ROS parameter for one node, e.g. sim_robot:clock:=fast")
+                      help="a ROS parameter for one node, e.g. sim_robot:clock:=fast "
+                      "(every robot's), robot2/sim_robot:clock:=fast (one robot's)")
+    robots = p_up.add_mutually_exclusive_group()
+    robots.add_argument("--namespace", help="start the robot's nodes in this namespace "
+                        "(frames prefixed, placed in world)")
+    robots.add_argument("--robots", type=int, metavar="N",
+                        help="N robots in the namespaces robot1 .. robotN")
+    p_up.add_argument("--spacing", type=float, default=DEFAULT_SPACING_M, metavar="M",
+                      help=f"with --robots: distance between the bases along world's y "
+                      f"axis (m, default {DEFAULT_SPACING_M:g})")
     for name in ("status", "down"):
         sub.add_parser(name)
     parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS_DIR)
@@ -291,7 +361,18 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or ":=" not in assignment:
                 parser.error(f"--param {item}: expected NODE:NAME:=VALUE")
             params.setdefault(node, []).append(assignment)
-        return up(names, args.domain, record, run_dir, args.foreground, args.timeout, params)
+        namespaces = ["/"]
+        if args.robots is not None:
+            if args.robots < 1:
+                parser.error(f"--robots must be at least 1, got {args.robots}")
+            namespaces = [f"/robot{k}" for k in range(1, args.robots + 1)]
+        elif args.namespace is not None:
+            try:
+                namespaces = [normalize_namespace(args.namespace)]
+            except ValueError as exc:
+                parser.error(str(exc))
+        return up(names, args.domain, record, run_dir, args.foreground, args.timeout, params,
+                  namespaces, args.spacing)
     if args.command == "status":
         return status(args.runs_dir)
     return down(args.runs_dir)

@@ -3,6 +3,8 @@ and under a namespace otherwise; only tf and the clock stay absolute."""
 
 from __future__ import annotations
 
+import pytest
+
 from kr6_description.ros import names
 
 #: The un-namespaced contract, written out (the README's table): these must not change.
@@ -77,3 +79,16 @@ def test_split_finds_namespace_and_contract_name():
     assert names.split("/robot1/kr6/effort_command", names.ROBOT_COMMANDS) == \
         ("/robot1", names.EFFORT_COMMAND)
     assert names.split("/robot1/joint_states", names.ROBOT_COMMANDS) is None
+
+
+@pytest.mark.parametrize("text, expected", [("robot1", "/robot1"), ("/robot1", "/robot1"),
+                                            ("/cell/robot_2/", "/cell/robot_2"), ("", "/"),
+                                            ("/", "/")])
+def test_namespace_is_fully_qualified(text, expected):
+    assert names.normalize_namespace(text) == expected
+
+
+@pytest.mark.parametrize("text", ["1robot", "robot-1", "cell//robot1", "robot 1", "~/x"])
+def test_a_malformed_namespace_is_refused(text):
+    with pytest.raises(ValueError, match="not a ROS name token"):
+        names.normalize_namespace(text)

@@ -15,6 +15,7 @@ No rclpy here: these are strings and string functions.
 
 from __future__ import annotations
 
+import re
 from typing import Iterable
 
 JOINT_STATES = "joint_states"
@@ -74,6 +75,21 @@ TOPIC_TYPES = {
     SIM_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
     BRIDGE_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
 }
+
+
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def normalize_namespace(text: str) -> str:
+    """The fully qualified namespace ``text`` names (``robot1`` and ``/robot1`` ->
+    ``/robot1``; ``""`` and ``/`` -> ``/``); ValueError unless every token is a ROS name
+    token (letters, digits, underscores, not starting with a digit)."""
+    tokens = text.strip().strip("/").split("/") if text.strip().strip("/") else []
+    bad = [t for t in tokens if not _TOKEN.fullmatch(t)]
+    if bad:
+        raise ValueError(f"namespace '{text}': '{bad[0]}' is not a ROS name token (letters, "
+                         f"digits and underscores, not starting with a digit)")
+    return "/" + "/".join(tokens)
 
 
 def resolve(name: str, namespace: str = "/") -> str:
