@@ -14,8 +14,8 @@ from tf2_msgs.msg import TFMessage
 
 from kr6_description import default_model
 from kr6_description.dh import dh_chain
-from kr6_description.poses import (pose_from_position_quaternion, pose_from_position_rpy,
-                                   quaternion_from_rotation, rotation_from_rpy)
+from kr6_description.poses import (pose_from_position_quaternion, quaternion_from_rotation,
+                                   rotation_from_rpy)
 from kr6_description.robot_state import (RobotStateCore, RobotStateError, joint_state_names,
                                          joint_state_positions, urdf_joints, urdf_root_link)
 from kr6_description.urdf import generate_urdf
@@ -120,7 +120,8 @@ def test_world_frame_places_the_prefixed_base_and_the_tool_follows():
     tf = deserialize_message(core.tf_from_joint_state(joint_state(model.joint_names, q,
                                                                   10**9)), TFMessage)
     tree = {**frames(static), **frames(tf)}
-    X_WB = pose_from_position_rpy(p_WB, rpy_WB)
+    X_WB = np.eye(4)
+    X_WB[:3, :3], X_WB[:3, 3] = rotation_from_rpy(rpy_WB), p_WB
     np.testing.assert_allclose(in_base(tree, "robot2/tool0", "world"),
                                X_WB @ dh_chain(model, q)[5] @ model.tool(None).X_FT,
                                atol=FRAME_TOL)

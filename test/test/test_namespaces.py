@@ -19,8 +19,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
-from kr6_description.poses import (pose_from_position_quaternion, pose_from_position_rpy,
-                                   rotation_angle)
+from kr6_description.poses import (pose_from_position_quaternion, rotation_angle,
+                                   rotation_from_rpy)
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import call_service
 from kr6_description.ros.conversions import matrix_from_pose, pose_from_matrix
@@ -221,8 +221,8 @@ def test_frames_are_prefixed_and_placed_in_world(cell):
         prefix = ns.strip("/") + "/"
         parent, X_WB = cell.static[prefix + "base_link"]
         assert parent == "world"
-        np.testing.assert_allclose(X_WB, pose_from_position_rpy(np.array(base[:3]),
-                                                                np.array(base[3:])),
+        np.testing.assert_allclose(X_WB[:3, 3], base[:3], atol=FRAME_TOL)
+        np.testing.assert_allclose(X_WB[:3, :3], rotation_from_rpy(np.array(base[3:])),
                                    atol=FRAME_TOL)
         assert cell.tf[prefix + "link_1"][0] == prefix + "base_link"
         assert cell.static[prefix + "tool0"][0] == prefix + "flange"
