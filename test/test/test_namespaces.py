@@ -5,6 +5,7 @@ keeps the contract's names, written out here."""
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -314,8 +315,11 @@ def test_the_bridge_forwards_every_robots_topics_services_and_parameters(cell):
             CALL_TIMEOUT_S), GetPositionFK.Response)
         assert response.pose_stamped[0].header.frame_id == "robot2/base_link"
         prefix = "/robot2/robot_state_publisher."
-        params = client.get_parameters([prefix + "frame_prefix", prefix + "world_frame"],
-                                       CALL_TIMEOUT_S)
+        wanted = [prefix + "frame_prefix", prefix + "world_frame"]
+        deadline = time.monotonic() + START_TIMEOUT_S
+        params = client.get_parameters(wanted, CALL_TIMEOUT_S)
+        while not params and time.monotonic() < deadline:   # the bridge waits 1 s per call
+            params = client.get_parameters(wanted, CALL_TIMEOUT_S)
         assert params == {prefix + "frame_prefix": "robot2/", prefix + "world_frame": "world"}
     finally:
         client.close()
