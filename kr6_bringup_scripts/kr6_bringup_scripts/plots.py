@@ -5,7 +5,8 @@ path in 3D (FK of the recorded joint states, tool0 in base_link) and the trackin
 error: each ``/joint_states`` message against the plan on ``/kr6/planned_trajectory``
 at the message's own stamp (the controller follows the plan at its stamps, so this is
 the servo's error, not a transport delay). Files are written next to the bag as
-``<bag stem>_<figure>.png``.
+``<bag stem>_<figure>.png``. A bag of several robots: ``--namespace robot1`` plots that
+robot's topics (``/robot1/joint_states`` ...) into ``<bag stem>_robot1_<figure>.png``.
 """
 
 from __future__ import annotations
@@ -72,14 +73,15 @@ def tracking_error(js: JointSeries, plans: list[PlannedTrajectory]
     return mask, js.q[mask] - ref[mask]
 
 
-def read_joint_topics(bag: Path, joint_names: tuple[str, ...]
+def read_joint_topics(bag: Path, joint_names: tuple[str, ...], namespace: str = "/"
                       ) -> tuple[dict[str, JointSeries], list[PlannedTrajectory]]:
     """Every JointState topic of the bag, ordered by joint name, keyed by topic, and the
-    planned trajectories (``/kr6/planned_trajectory``)."""
+    planned trajectories (``kr6/planned_trajectory`` in ``namespace``); PlotError without
+    that namespace's joint states."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    plan_topic = names.resolve(names.PLANNED_TRAJECTORY)
+    plan_topic = names.resolve(names.PLANNED_TRAJECTORY, namespace)
     rows: dict[str, list] = {}
     plans: list[PlannedTrajectory] = []
     t0 = None
@@ -106,8 +108,8 @@ def read_joint_topics(bag: Path, joint_names: tuple[str, ...]
         raise PlotError(f"{bag}: {exc.strerror}") from None
     except Exception as exc:  # mcap raises several types for a corrupt file
         raise PlotError(f"{bag}: not a readable MCAP file ({exc})") from None
-    if names.resolve(names.JOINT_STATES) not in rows:
-        raise PlotError(f"{bag}: no {names.resolve(names.JOINT_STATES)} messages")
+    if names.resolve(names.JOINT_STATES, namespace) not in rows:
+        raise PlotError(f"{bag}: no {names.resolve(names.JOINT_STATES, namespace)} messages")
     return {topic: _series(r, t0 or 0.0) for topic, r in rows.items()}, plans
 
 
@@ -120,20 +122,22 @@ def _planned(msg, joint_names: tuple[str, ...]) -> PlannedTrajectory:
     return PlannedTrajectory(t, q.reshape(len(t), 6))
 
 
-def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
-    """Write the figures of ``bag``; returns their paths."""
+def plot_bag(bag: Path, tool: str | None = None, namespace: str = "/") -> list[Path]:
+    """Write the figures of ``bag`` (of the robot in ``namespace``); returns their paths."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     model = default_model()
-    series, plans = read_joint_topics(bag, model.joint_names)
-    js = series[names.resolve(names.JOINT_STATES)]
+    series, plans = read_joint_topics(bag, model.joint_names, namespace)
+    joint_states = names.resolve(names.JOINT_STATES, namespace)
+    js = series[joint_states]
+    robot = f"{namespace.strip('/').replace('/', '_')}_" if namespace != "/" else ""
     labels = [f"A{i}" for i in range(1, 7)]
     out: list[Path] = []
 
     def save(fig, suffix: str) -> None:
-        path = bag.with_name(f"{bag.stem}_{suffix}.png")
+        path = bag.with_name(f"{bag.stem}_{robot}{suffix}.png")
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -147,7 +151,7 @@ def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
             continue
         fig, ax = plt.subplots(figsize=(9, 4.5))
         ax.plot(js.t, values)
-        ax.set(title=f"{title} ({names.resolve(names.JOINT_STATES)})", xlabel="time (s)",
+        ax.set(title=f"{title} ({joint_states})", xlabel="time (s)",
                ylabel=f"{title.split()[1]} ({unit})")
         ax.grid(True)
         ax.legend(labels, ncol=6, loc="upper right", fontsize="small")
@@ -166,8 +170,8 @@ def plot_bag(bag: Path, tool: str | None = None) -> list[Path]:
     if mask.sum() > 1:
         fig, ax = plt.subplots(figsize=(9, 4.5))
         ax.plot(js.t[mask], np.rad2deg(error) * 1e3, ".", markersize=1.5)
-        ax.set(title=f"Tracking error ({names.resolve(names.JOINT_STATES)} − "
-               f"{names.resolve(names.PLANNED_TRAJECTORY)} at "
+        ax.set(title=f"Tracking error ({joint_states} − "
+               f"{names.resolve(names.PLANNED_TRAJECTORY, namespace)} at "
                f"the same stamps)", xlabel="time (s)", ylabel="error (mdeg)")
         ax.grid(True)
         ax.legend(labels, ncol=6, loc="upper right", fontsize="small", markerscale=6)
@@ -179,9 +183,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="kr6 plot", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)
     parser.add_argument("--tool", help="tool for the TCP path (default: the model's)")
+    parser.add_argument("--namespace", default="/",
+                        help="the robot of a bag of several (default: the root namespace)")
     args = parser.parse_args(argv)
     try:
-        for path in plot_bag(args.bag, args.tool):
+        namespace = names.normalize_namespace(args.namespace)
+    except ValueError as exc:
+        parser.error(str(exc))
+    try:
+        for path in plot_bag(args.bag, args.tool, namespace):
             print(path)
     except (PlotError, KeyError) as exc:
         print(f"kr6 plot: {exc}", file=sys.stderr)
