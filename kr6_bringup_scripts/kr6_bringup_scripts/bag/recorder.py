@@ -4,11 +4,12 @@ Usage (also ``./kr6 record FILE ...``)::
 
     python -m kr6_bringup_scripts.bag.recorder FILE [--topics T ...] [--regex R]
         [--split-size MB] [--split-duration S] [--compression zstd|lz4|none]
-        [--include-hidden] [--best-effort] [--ros-args ...]
+        [--include-hidden] [--best-effort] [--namespace NS ...] [--ros-args ...]
 
 Records every topic (or the listed / matching ones) as it comes off the wire -- ``/tf``
 and ``/tf_static`` too (robot_state_publisher's); it computes nothing. The contract's
-topics (``names.TOPIC_TYPES``) are subscribed from the start, before their publishers
+topics (``names.TOPIC_TYPES``, of the root namespace's stack or of each ``--namespace``
+robot's) are subscribed from the start, before their publishers
 exist, and the recorder reports ready ("recording to FILE") once its subscriptions have
 matched the publishers discovery already knows (bounded by ``MATCH_TIMEOUT_S``): a
 message of a kr6 topic published after that is in the bag, provided its publisher
@@ -479,7 +480,16 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--best-effort", action="store_true",
                         help="take volatile topics best effort even from reliable publishers "
                              "(publishers then pay no acknowledgements; drops are reported)")
-    return parser.parse_args(list(argv))
+    parser.add_argument("--namespace", action="append", default=[], metavar="NS",
+                        help="a robot's namespace whose contract topics are subscribed from "
+                             "the start (repeatable; default: the root namespace's; every "
+                             "other topic is recorded once discovered anyway)")
+    opts = parser.parse_args(list(argv))
+    try:
+        opts.namespace = [names.normalize_namespace(ns) for ns in opts.namespace] or ["/"]
+    except ValueError as exc:
+        parser.error(str(exc))
+    return opts
 
 
 def main(args: list[str] | None = None) -> int:
@@ -497,7 +507,8 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=None if args is None else ["kr6_record", *args])
     node = None
     try:
-        node = Recorder(writer, selection, best_effort=opts.best_effort)
+        node = Recorder(writer, selection, best_effort=opts.best_effort,
+                        namespaces=opts.namespace)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
