@@ -9,8 +9,15 @@ import subprocess
 import sys
 import time
 
+import pytest
+from rclpy.serialization import deserialize_message
+from tf2_msgs.msg import TFMessage
+
+from kr6_bringup_scripts.bag import tools as bag_tools
+from kr6_bringup_scripts.cli import EXIT_NO_ANSWER
 from kr6_bringup_scripts.domain import lease_domain
 from kr6_bringup_scripts.processes import pid_alive
+from kr6_system_tests.harness import run_cli
 
 UP_TIMEOUT_S = 90.0
 DOWN_TIMEOUT_S = 60.0
@@ -91,3 +98,60 @@ def test_up_reports_a_node_that_cannot_start(tmp_path):
         assert result.returncode == 1
         assert "robot_state_publisher did not come up" in result.stderr
         assert "dh: missing" in result.stderr
+
+
+def test_up_two_robots_namespaced_recorded_and_addressed_by_the_clients(tmp_path):
+    """``up --robots 2``: each robot's nodes in its namespace (a --param for one robot),
+    bases ``--spacing`` apart in world, one recorder with both robots' topics; the
+    clients reach each robot with --namespace, and no stack answers in the root."""
+    runs, bag = tmp_path / "runs", tmp_path / "cell.mcap"
+    with lease_domain() as lease:
+        env = lease.env
+        pids: list[int] = []
+        try:
+            up = _bringup(runs, "up", "--robots", "2", "--spacing", "3",
+                          "--only", "robot_state_publisher,kinematics_server,sim_robot",
+                          "--record", str(bag), "--domain", str(lease.domain_id),
+                          "--param", "robot2/sim_robot:publish_rate:=100.0",
+                          env=env, timeout=UP_TIMEOUT_S)
+            state = json.loads((runs / "current" / "state.json").read_text())
+            pids = [n["pid"] for n in state["nodes"]]
+            assert up.returncode == 0, up.stdout + up.stderr
+            assert state["namespaces"] == ["/robot1", "/robot2"]
+            assert [n["name"] for n in state["nodes"]] == [
+                f"robot{k}/{name}" for k in (1, 2)
+                for name in ("robot_state_publisher", "kinematics_server", "sim_robot")
+            ] + ["kr6_record"]
+            assert "robot2/sim_robot" in _bringup(runs, "status", env=env, timeout=30).stdout
+
+            for ns in ("robot1", "/robot2"):
+                fk, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--namespace", ns,
+                                "--timeout", "10")
+                assert fk.returncode == 0 and fk.stdout.startswith("tool0"), fk.stderr
+            root, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--timeout", "2")
+            assert root.returncode == EXIT_NO_ANSWER, root.stdout + root.stderr
+
+            down = _bringup(runs, "down", env=env, timeout=DOWN_TIMEOUT_S)
+            assert down.returncode == 0, down.stdout + down.stderr
+            assert not _wait_gone(pids, EXIT_WAIT_S)
+        finally:
+            for pid in pids:
+                if pid_alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+    times: dict[str, list[int]] = {}
+    bases = {}
+    for channel, _schema, message in bag_tools.iter_messages(bag):
+        times.setdefault(channel.topic, []).append(message.log_time)
+        if channel.topic == "/tf_static":
+            for t in deserialize_message(message.data, TFMessage).transforms:
+                if t.header.frame_id == "world":
+                    bases[t.child_frame_id] = t.transform.translation.y
+    assert bases == {"robot1/base_link": 0.0, "robot2/base_link": 3.0}
+    assert "/joint_states" not in times
+
+    def rate(topic: str) -> float:
+        stamps = times[topic]
+        return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+    assert rate("/robot1/joint_states") == pytest.approx(250.0, rel=0.1)
+    assert rate("/robot2/joint_states") == pytest.approx(100.0, rel=0.1)
+    assert {"/robot1/robot_description", "/robot2/robot_description"} <= set(times)
