@@ -76,25 +76,20 @@ def stack_nodes(names: list[str], namespaces: list[str]) -> list[StackNode]:
 
 
 def _ready_checks(nodes: list[StackNode], record_file: str | None):
-    """A probe node on the domain and one readiness predicate per node (by key)."""
-    import rclpy
+    """A probe session on the domain and one readiness predicate per node (by key)."""
     from rclpy.action import ActionClient
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from kr6_description.ros import names as wire
     from kr6_description.ros import qos
+    from kr6_description.ros.client import ClientSession
     from kr6_interfaces.action import ExecuteMotion
     from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("kr6_bringup_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    session = ClientSession("kr6_bringup_probe")
+    node = session.node
     seen: dict[str, bool] = {}
     pending: dict[str, tuple] = {}
 
@@ -105,7 +100,7 @@ def _ready_checks(nodes: list[StackNode], record_file: str | None):
         return lambda: seen[topic]
 
     def service_answers(srv_type, srv_name: str) -> Callable[[], bool]:
-        client = node.create_client(srv_type, srv_name)
+        client = session.client(srv_type, srv_name)
 
         def check() -> bool:
             """Answered yet? A request unanswered for READY_RESEND_S is sent again (a
@@ -140,13 +135,7 @@ def _ready_checks(nodes: list[StackNode], record_file: str | None):
         return lambda: record_file is not None and any(
             Path(record_file).parent.glob(Path(record_file).stem + "*"))
 
-    checks = {n.key: check(n) for n in nodes}
-
-    def close() -> None:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return executor, checks, close
+    return session, {n.key: check(n) for n in nodes}
 
 
 def base_poses(namespaces: list[str], spacing_m: float) -> dict[str, list[float]]:
@@ -180,7 +169,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
     log_dir = run_dir / "logs"
     nodes = stack_nodes(list(names) + (["kr6_record"] if record else []), namespaces)
     poses = base_poses(namespaces, spacing_m)
-    keep_lease = (lease._lock.fileno(),) if lease is not None and lease._lock else ()
+    keep_lease = lease.fds if lease is not None else ()
     procs: dict[str, NodeProcess] = {}
     t0 = time.monotonic()
     for n in nodes:
@@ -198,13 +187,13 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
             n.name, node_command(n.name, ros_args, args), env,
             log_dir / n.namespace.strip("/") if n.namespace != "/" else log_dir,
             detach=not foreground, pass_fds=keep_lease)
-    executor, checks, close = _ready_checks(nodes, record)
+    probe, checks = _ready_checks(nodes, record)
     records = {key: NodeRecord(key, p.pid, str(p.log_path)) for key, p in procs.items()}
     failed: list[str] = []
     try:
         deadline = t0 + ready_timeout_s
         while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+            probe.executor.spin_once(timeout_sec=0.05)
             for key, rec in records.items():
                 if rec.ready_s is None and checks[key]():
                     rec.ready_s = time.monotonic() - t0
@@ -213,7 +202,7 @@ def up(names: list[str], domain_id: int | None, record: str | None, run_dir: Pat
                 break
         failed = [n for n, r in records.items() if r.ready_s is None]
     finally:
-        close()
+        probe.close()
     _write_state(run_dir, domain_id, list(records.values()), record, namespaces)
     print_table(list(records.values()), domain_id)
     if failed:
