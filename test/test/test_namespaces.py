@@ -28,11 +28,12 @@ from kr6_description.ros.conversions import matrix_from_pose, pose_from_matrix
 from kr6_interfaces.msg import ErrorCodes
 from kr6_interfaces.srv import GetInverseDynamics, GetPositionFK, GetPositionIK
 from kr6_kinematics.kinematics import Kinematics
-from kr6_system_tests.foxglove_client import FoxgloveClient, bridge_url
+from kr6_system_tests.foxglove_client import FoxgloveClient, FoxgloveClientError, bridge_url
 from kr6_system_tests.harness import ros_test_session
 
 START_TIMEOUT_S = 60.0
 CALL_TIMEOUT_S = 10.0
+BRIDGE_CALL_ATTEMPTS = 3
 SETTLE_TIMEOUT_S = 15.0
 SETTLE_POSITION_TOL_M = 0.5e-3
 SETTLE_ROTATION_TOL_RAD = 1e-3
@@ -310,9 +311,15 @@ def test_the_bridge_forwards_every_robots_topics_services_and_parameters(cell):
             np.testing.assert_allclose(last.position, cell.q(ns), atol=1e-3)
         request = GetPositionFK.Request()
         request.robot_state.position = Q_PROBE
-        response = deserialize_message(client.call_service(
-            names.resolve(names.COMPUTE_FK, "/robot2"), serialize_message(request),
-            CALL_TIMEOUT_S), GetPositionFK.Response)
+        for attempt in range(BRIDGE_CALL_ATTEMPTS):
+            try:        # the bridge's first request may be lost before its client matched
+                payload = client.call_service(names.resolve(names.COMPUTE_FK, "/robot2"),
+                                              serialize_message(request), CALL_TIMEOUT_S)
+                break
+            except FoxgloveClientError:
+                if attempt + 1 == BRIDGE_CALL_ATTEMPTS:
+                    raise
+        response = deserialize_message(payload, GetPositionFK.Response)
         assert response.pose_stamped[0].header.frame_id == "robot2/base_link"
         prefix = "/robot2/robot_state_publisher."
         wanted = [prefix + "frame_prefix", prefix + "world_frame"]
