@@ -7,7 +7,9 @@
     ./kr6 move program [FILE]   (default: the thesis's B7 milling program)
     ./kr6 topics [list] | ./kr6 topics echo TOPIC [--count N]
 
-Joint values in rad, positions in m, quaternions xyzw, all in base_link. Options go
+Joint values in rad, positions in m, quaternions xyzw, all in base_link. ``--namespace
+robot1`` talks to the robot in ``/robot1`` (its base_link is ``robot1/base_link``;
+``topics`` lists that robot's topics and takes topic names relative to it). Options go
 before or after the subcommand (``./kr6 fk 0 0 0 0 0 0 --timeout 1``). Every wait is
 bounded by ``--timeout`` (default 5 s: a dead or absent server is reported within it).
 Exit codes: 0 success, 1 the stack answered with an error, 2 usage error (nothing was
@@ -28,6 +30,7 @@ from kr6_bringup_scripts.program_runner import ProgramOutcome, run_goal, run_pro
 from kr6_description import default_model
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import ClientSession, ServiceTimeoutError
+from kr6_description.ros.names import normalize_namespace
 
 DEFAULT_TIMEOUT_S = 5.0
 #: ``./kr6 topics``: the topic and node lists count as discovered once unchanged this long.
@@ -79,6 +82,11 @@ def _check(response) -> int:
     return EXIT_OK
 
 
+def _base_frame(args: argparse.Namespace) -> str:
+    """base_link of the robot in ``--namespace`` as tf names it (``robot1/base_link``)."""
+    return names.frame_prefix(args.namespace) + default_model().base_frame
+
+
 def cmd_fk(s: ClientSession, args: argparse.Namespace) -> int:
     from kr6_interfaces.srv import GetPositionFK
     req = GetPositionFK.Request(fk_link_names=args.link or [],
@@ -93,7 +101,7 @@ def cmd_ik(s: ClientSession, args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseStamped
     from kr6_interfaces.srv import GetPositionIK
     target = PoseStamped(pose=_pose(_floats(args.pose, 7, "ik")))
-    target.header.frame_id = "base_link"
+    target.header.frame_id = _base_frame(args)
     req = GetPositionIK.Request(pose_stamped=target, ik_link_name=args.link or "",
                                 include_out_of_limits=args.all)
     if args.seed:
@@ -151,13 +159,13 @@ def cmd_move(s: ClientSession, args: argparse.Namespace) -> int:
     if args.kind == "pose":
         pub = s.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
         msg = PoseStamped(pose=_pose(_floats(args.values, 7, "move pose")))
-        msg.header.frame_id = "base_link"
+        msg.header.frame_id = _base_frame(args)
         if not s.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
-            print(f"no subscriber on {names.GOAL_POSE}", file=sys.stderr)
+            print(f"no subscriber on {pub.topic_name}", file=sys.stderr)
             return EXIT_NO_ANSWER
         pub.publish(msg)
         s.executor.spin_once(timeout_sec=0.1)
-        print(f"published goal pose on {names.GOAL_POSE}")
+        print(f"published goal pose on {pub.topic_name}")
         return EXIT_OK
     seg = MotionSegment()
     if args.kind == "ptp":
@@ -232,16 +240,19 @@ def cmd_topics(s: ClientSession, args: argparse.Namespace) -> int:
               f"./kr6 up)", file=sys.stderr)
         return EXIT_NO_ANSWER
     if args.action == "list":
+        inside = f"{args.namespace.rstrip('/')}/"
         for topic, types in sorted(topics.items()):
-            print(f"{topic:<32} {', '.join(types)}")
+            if topic.startswith(inside) or topic in (names.TF, names.TF_STATIC, names.CLOCK):
+                print(f"{topic:<32} {', '.join(types)}")
         return EXIT_OK
-    if args.topic not in topics:
-        print(f"unknown topic {args.topic} (not seen within {args.timeout:.1f} s)",
+    topic = names.resolve(args.topic, args.namespace)
+    if topic not in topics:
+        print(f"unknown topic {topic} (not seen within {args.timeout:.1f} s)",
               file=sys.stderr)
         return EXIT_NO_ANSWER
     received: list[Any] = []
-    latched = names.split(args.topic, (names.ROBOT_DESCRIPTION, names.TF_STATIC)) is not None
-    s.node.create_subscription(message_class(topics[args.topic][0]), args.topic,
+    latched = names.split(topic, (names.ROBOT_DESCRIPTION, names.TF_STATIC)) is not None
+    s.node.create_subscription(message_class(topics[topic][0]), topic,
                                received.append, qos.LATCHED if latched else qos.STATE)
     s.spin_until(lambda: len(received) >= args.count, args.timeout)
     for msg in received[:args.count]:
@@ -255,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--timeout", type=float, default=argparse.SUPPRESS,
                         help=f"bound of every wait (s, default {DEFAULT_TIMEOUT_S:g})")
+    common.add_argument("--namespace", default=argparse.SUPPRESS, metavar="NS",
+                        help="the robot in namespace NS (./kr6 up --robots N: robot1 .. "
+                        "robotN); poses in its base_link; default: the root namespace")
     parser = argparse.ArgumentParser(prog="kr6", description=__doc__.splitlines()[0],
                                      parents=[common])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -295,6 +309,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.timeout = DEFAULT_TIMEOUT_S
     if not args.timeout > 0:
         parser.error(f"--timeout must be > 0 s, got {args.timeout}")
+    try:
+        args.namespace = normalize_namespace(getattr(args, "namespace", "/"))
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.command == "topics" and args.action == "echo" and not args.topic:
         parser.error("topics echo needs a TOPIC")
     return args
@@ -302,7 +320,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    session = ClientSession("kr6_cli")
+    session = ClientSession("kr6_cli", namespace=args.namespace)
     try:
         return COMMANDS[args.command](session, args)
     except UsageError as exc:

@@ -55,23 +55,25 @@ def program_goal(program: Program) -> ExecuteMotion.Goal:
 def run_goal(node: Node, executor: Executor, goal: ExecuteMotion.Goal,
              result_timeout_s: float = RESULT_TIMEOUT_S,
              server_timeout_s: float = SERVER_TIMEOUT_S) -> ProgramOutcome:
-    """Send ``goal`` to /kr6/execute_motion and wait (bounded) for its result.
+    """Send ``goal`` to /kr6/execute_motion (of the node's namespace) and wait (bounded)
+    for its result.
 
     ``server_timeout_s`` bounds the wait for the server and for the goal's acceptance
     (TIMED_OUT when either does not come; FAILURE when the goal is rejected),
     ``result_timeout_s`` the motion itself (TIMED_OUT).
     """
     client = ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION)
+    action = names.resolve(names.EXECUTE_MOTION, node.get_namespace())
     count = len(goal.segments)
     try:
         if not spin_until(executor, client.server_is_ready, server_timeout_s):
             return ProgramOutcome(count, ErrorCodes.TIMED_OUT,
-                                  f"{names.EXECUTE_MOTION} not available", 0.0, 0.0, 0)
+                                  f"{action} not available", 0.0, 0.0, 0)
         feedback: list = []
         sent = client.send_goal_async(goal, feedback_callback=feedback.append)
         if not spin_until(executor, sent.done, server_timeout_s):
             return ProgramOutcome(count, ErrorCodes.TIMED_OUT,
-                                  f"{names.EXECUTE_MOTION}: no answer to the goal", 0.0, 0.0, 0)
+                                  f"{action}: no answer to the goal", 0.0, 0.0, 0)
         if not sent.result().accepted:
             return ProgramOutcome(count, ErrorCodes.FAILURE, "goal not accepted", 0.0, 0.0, 0)
         result_future = sent.result().get_result_async()

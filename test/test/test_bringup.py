@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -128,6 +129,13 @@ def test_up_two_robots_namespaced_recorded_and_addressed_by_the_clients(tmp_path
                 fk, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--namespace", ns,
                                 "--timeout", "10")
                 assert fk.returncode == 0 and fk.stdout.startswith("tool0"), fk.stderr
+                pose = re.findall(r"-?\d+\.\d+", fk.stdout)     # x y z, then qx qy qz qw
+                ik, _ = run_cli(env, "ik", *pose, "--namespace", ns, "--timeout", "10")
+                assert ik.returncode == 0 and ik.stdout.startswith("best"), ik.stderr
+            topics, _ = run_cli(env, "topics", "--namespace", "robot2", "--timeout", "10")
+            listed = {line.split()[0] for line in topics.stdout.splitlines()}
+            assert {"/robot2/joint_states", "/tf_static"} <= listed, topics.stdout
+            assert not {t for t in listed if t.startswith("/robot1/")}, topics.stdout
             root, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--timeout", "2")
             assert root.returncode == EXIT_NO_ANSWER, root.stdout + root.stderr
 

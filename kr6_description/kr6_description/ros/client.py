@@ -40,15 +40,18 @@ class ClientSession:
 
     The one session of every tool that talks to the stack (the CLI, bring-up, the
     benchmarks, the system tests). ``domain_id`` None: the environment's
-    ``ROS_DOMAIN_ID``. Close it (or use it as a context manager) to shut its context down.
+    ``ROS_DOMAIN_ID``. The node lives in ``namespace``, so the contract's relative names
+    (``names.py``) reach the stack of that namespace. Close it (or use it as a context
+    manager) to shut its context down.
     """
 
-    def __init__(self, name: str, domain_id: int | None = None) -> None:
+    def __init__(self, name: str, domain_id: int | None = None, namespace: str = "/") -> None:
         self._closed = False
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         try:
-            self.node: Node = rclpy.create_node(name, context=self.context)
+            self.node: Node = rclpy.create_node(name, namespace=namespace,
+                                                context=self.context)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
         except BaseException:
