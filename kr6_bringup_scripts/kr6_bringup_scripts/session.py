@@ -34,13 +34,15 @@ class StackSession(ClientSession):
         return self.lease.env
 
     def start(self, name: str, ros_args: list[str] | None = None,
-              args: list[str] | None = None) -> NodeProcess:
-        """Start a workspace node as its own process on the session's domain."""
-        return self.start_command(name, node_command(name, ros_args, args))
+              args: list[str] | None = None, log_dir: Path | None = None) -> NodeProcess:
+        """Start a workspace node as its own process on the session's domain (its log in
+        ``log_dir``, default the session's)."""
+        return self.start_command(name, node_command(name, ros_args, args), log_dir)
 
-    def start_command(self, name: str, cmd: list[str]) -> NodeProcess:
+    def start_command(self, name: str, cmd: list[str],
+                      log_dir: Path | None = None) -> NodeProcess:
         """Start ``cmd`` as a process named ``name`` on the session's domain."""
-        proc = NodeProcess.start(name, cmd, self.env, self.log_dir)
+        proc = NodeProcess.start(name, cmd, self.env, log_dir or self.log_dir)
         self.processes.append(proc)
         return proc
 
