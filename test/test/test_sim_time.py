@@ -106,7 +106,9 @@ def test_step_service_advances_exactly_n_steps(ros):
     ros.wait_for_service(client, proc)
     states: list[JointState] = []
     clocks: list[Clock] = []
-    ros.node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
+    # A step of 1,000 sends its 250 /joint_states in one burst: the consumer's depth.
+    ros.node.create_subscription(JointState, names.JOINT_STATES, states.append,
+                                 qos.STATE_CONSUMER)
     ros.node.create_subscription(Clock, names.CLOCK, clocks.append, qos.CLOCK)
 
     def step(n: int) -> StepSimulation.Response:
