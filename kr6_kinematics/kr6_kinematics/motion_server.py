@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -401,23 +402,31 @@ class MotionServer(Node):
 
     # --- goal pose ----------------------------------------------------------------------
     def _on_goal_pose(self, msg: PoseStamped) -> None:
+        self._guard_goal_pose(lambda: self._take_goal_pose(msg))
+
+    def _take_goal_pose(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id not in ("", self._base_frame):
+            raise MotionPlanningError("INVALID_GOAL", f"frame '{msg.header.frame_id}' is "
+                                      f"not {self._base_frame}")
         try:
-            if msg.header.frame_id not in ("", self._base_frame):
-                raise MotionPlanningError("INVALID_GOAL", f"frame '{msg.header.frame_id}' is "
-                                          f"not {self._base_frame}")
-            try:
-                X = matrix_from_pose(msg.pose, field="pose")
-            except MessageConversionError as exc:
-                raise MotionPlanningError("INVALID_GOAL", str(exc)) from None
-            if self._active is None and not self._state_is_recent():
-                # Right after start-up: plan it with the first joint states (bounded).
-                self._pending_pose = (time.monotonic() + STATE_WAIT_S, X)
-                self._timer.reset()
-                return
-            self._plan_goal_pose(X)
+            X = matrix_from_pose(msg.pose, field="pose")
+        except MessageConversionError as exc:
+            raise MotionPlanningError("INVALID_GOAL", str(exc)) from None
+        if self._active is None and not self._state_is_recent():
+            # Right after start-up: plan it with the first joint states (bounded).
+            self._pending_pose = (time.monotonic() + STATE_WAIT_S, X)
+            self._timer.reset()
+            return
+        self._plan_goal_pose(X)
+
+    def _guard_goal_pose(self, take: Callable[[], None]) -> None:
+        """Run ``take``; a refused or failed goal pose is logged (a message never kills
+        the node)."""
+        try:
+            take()
         except MotionPlanningError as exc:
             self.get_logger().warning(f"{names.GOAL_POSE} refused ({exc.code}): {exc}")
-        except Exception as exc:  # a message must never kill the node
+        except Exception as exc:  # noqa: BLE001 -- a message must never kill the node
             self.get_logger().error(f"{names.GOAL_POSE} failed: {exc!r}")
 
     def _plan_goal_pose(self, X: np.ndarray) -> None:
@@ -429,15 +438,13 @@ class MotionServer(Node):
     def _plan_pending_pose(self) -> None:
         deadline, X = self._pending_pose
         self._pending_pose = None
-        try:
+
+        def take() -> None:
             if time.monotonic() > deadline:
                 raise MotionPlanningError("INVALID_GOAL", f"no {names.JOINT_STATES} within "
                                           f"{STATE_WAIT_S:.0f} s: is sim_robot running?")
             self._plan_goal_pose(X)
-        except MotionPlanningError as exc:
-            self.get_logger().warning(f"{names.GOAL_POSE} refused ({exc.code}): {exc}")
-        except Exception as exc:  # a message must never kill the node
-            self.get_logger().error(f"{names.GOAL_POSE} failed: {exc!r}")
+        self._guard_goal_pose(take)
 
     # --- action -------------------------------------------------------------------------
     def _on_goal(self, _goal: ExecuteMotion.Goal) -> GoalResponse:
