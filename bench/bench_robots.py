@@ -1,32 +1,43 @@
-"""``./kr6 bench robots``: the cost per robot, N whole stacks running the milling program.
+"""``./kr6 bench robots``: the cost per robot, N robots running the milling program.
 
-For each N (default 1, 2, 4, 8) it brings up N robots, each the whole stack of ``./kr6
-up`` (robot_state_publisher, kinematics_server, dynamics_server, sim_robot,
-motion_server, foxglove_bridge) and a recorder, every robot on a ROS domain of its own
-(until namespaced stacks share one), then:
+For each N (default 1, 2, 4, 8) it brings up a cell of N robots as ``./kr6 up --robots N
+--record BAG`` does (:func:`kr6_bringup_scripts.bringup.up`): the whole stack per robot
+(robot_state_publisher, kinematics_server, dynamics_server, sim_robot, motion_server) in
+the namespaces ``/robot1`` .. ``/robotN``, one foxglove_bridge and ONE recorder
+recording every robot, all on one private ROS domain; this client is one node on it.
+Then:
 
 * goal pose -> first motion: a goal pose to every robot at the same instant, the first
   window of its motion on ``joint_trajectory_controller/joint_trajectory`` at this
   client (p50 over the goals and robots, as ``bench_motion``);
 * the thesis's milling program on every robot at the same time, and meanwhile: CPU of
-  the whole machine (``/proc/stat``, of ``nproc`` x 100 %) and of the stacks' processes,
-  each sim's real-time factor (simulated over wall time between the ``/kr6/sim/status``
-  messages before and after the program, by their stamps), missed physics steps (steps
-  run against simulated time), host stalls and worst step lag, the ``/joint_states``
-  this client received per second of their stamps (a lost message lowers it), the path
-  deviation each program reports and the recorder's drops.
+  the whole machine (``/proc/stat``, of ``nproc`` x 100 %) and of the cell's processes,
+  each sim's real-time factor, missed physics steps (steps run against simulated
+  time), host stalls and worst step lag, the ``/joint_states`` this client received per
+  second of their stamps (a lost message lowers it), the path deviation each program
+  reports and the recorder's drops per robot (its own accounting: sequence gaps per
+  topic, ``FILE.summary.json``; the topics outside the namespaces, ``/tf`` and
+  ``/tf_static`` shared by the robots among them, counted apart).
+
+Real-time factor: the slope (least squares) of the sim's steps x physics dt over the
+wall clock, both from the sim's own 1 Hz ``kr6/sim/status`` snapshots (``steps``; the
+header stamp, sim_robot's wall clock at publication) published during the program. A
+sim caught behind by a host stall at one snapshot moves the slope by a fraction of
+what it moves the quotient of two snapshots.
 
 N = 1, measured in the same run, is the baseline: per N the CPU per robot and the
 latency are printed as ratios to it, and the verdict says whether N robots still hold
 real time (issue 14's targets: every sim RTF 1.000 +- 0.005, no missed step,
 ``/joint_states`` within 1 % of 250 Hz, no recorder drop; host stalls caught up are
-printed, not judged): the first N that
-does not is where this machine stops holding real time.
+printed, not judged): the first N that does not is where this machine stops holding
+real time.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -43,10 +54,11 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_bringup_scripts import bringup
 from kr6_bringup_scripts.bag.cdr import header_stamp_ns
-from kr6_bringup_scripts.bringup import STACK
-from kr6_bringup_scripts.domain import DomainLease, lease_domain
-from kr6_bringup_scripts.processes import NodeProcess, node_command
+from kr6_bringup_scripts.bag.metadata import summary_path
+from kr6_bringup_scripts.domain import lease_domain
+from kr6_bringup_scripts.processes import pid_alive
 from kr6_bringup_scripts.program_runner import program_goal
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import ClientSession
@@ -80,24 +92,17 @@ def machine_busy_s() -> tuple[float, float]:
 
 @dataclass
 class Robot:
-    """One robot's stack (its own domain) and this client's node on that domain."""
+    """One robot of the cell (``namespace``) as this client's node sees it."""
 
-    index: int
-    lease: DomainLease
-    procs: dict[str, NodeProcess]
-    session: ClientSession
+    namespace: str
     goal_pub: object
     motion: ActionClient
+    state_sub: object
     #: (header stamp: sim_robot's wall clock at publication, s; values)
     status: list[tuple[float, dict[str, str]]] = field(default_factory=list)
-    state_sub: object = None
     states: list[float] = field(default_factory=list)   # header stamps (s)
     last_velocity: float = 0.0
     windows: list[float] = field(default_factory=list)  # receive times (monotonic s)
-
-    def spin_once(self) -> None:
-        self.session.executor.spin_once(timeout_sec=0.0)
-        self.take_states()
 
     def take_states(self) -> None:
         """/joint_states polled as CDR bytes (as the recorder takes them: a callback per
@@ -111,56 +116,92 @@ class Robot:
     def latest_status(self) -> dict[str, str]:
         return self.status[-1][1] if self.status else {}
 
-    def close(self) -> None:
-        for proc in reversed(list(self.procs.values())):
-            proc.stop()
-        self.motion.destroy()
+
+@dataclass
+class Cell:
+    """N robots brought up by ``bringup.up`` on one domain, and this client's node."""
+
+    runs_dir: Path
+    bag: Path
+    session: ClientSession
+    robots: list[Robot]
+    pids: dict[str, int]          # node key (``robot1/sim_robot``, ``kr6_record``) -> pid
+
+    def spin_once(self) -> None:
+        self.session.executor.spin_once(timeout_sec=0.0)
+        for robot in self.robots:
+            robot.take_states()
+
+    def alive(self) -> bool:
+        return all(pid_alive(pid) for pid in self.pids.values())
+
+    def close_client(self) -> None:
+        """This client's action clients and session; idempotent."""
+        for robot in self.robots:
+            robot.motion.destroy()
+        self.robots = []
         self.session.close()
-        self.lease.release()
+
+    def stop(self) -> str:
+        """``./kr6 down`` of the cell (the recorder last: its summary is written); its
+        output."""
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            bringup.down(self.runs_dir)
+        return out.getvalue()
 
 
-def start_robot(index: int, log_dir: Path, tool: str, record: bool) -> Robot:
-    """The whole stack of one robot on a leased domain, and a client node on it."""
-    lease = lease_domain()
-    robot_dir = log_dir / f"robot{index}"
-    procs = {}
-    for name in STACK:
-        ros_args = {"motion_server": ["-p", f"tool:={tool}"],
-                    "robot_state_publisher": ["-p", f"tool:={tool}"],
-                    "foxglove_bridge": ["-p", "port:=0"]}.get(name)  # any free port
-        procs[name] = NodeProcess.start(name, node_command(name, ros_args), lease.env,
-                                        robot_dir)
-    if record:
-        procs["kr6_record"] = NodeProcess.start(
-            "kr6_record", node_command("kr6_record", None, [str(robot_dir / "bag")]),
-            lease.env, robot_dir)
-    session = ClientSession(f"kr6_bench_robots_{index}", lease.domain_id)
+def robot_client(session: ClientSession, namespace: str) -> Robot:
+    """This client's endpoints of the robot in ``namespace`` (fully qualified names)."""
     node = session.node
-    robot = Robot(index, lease, procs, session,
-                  node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND),
-                  ActionClient(node, ExecuteMotion, names.EXECUTE_MOTION))
 
-    robot.state_sub = node.create_subscription(
-        JointState, names.JOINT_STATES, lambda _data: None, qos.STATE_POLLED, raw=True,
-        callback_group=NotForTheExecutor())
+    def resolve(name: str) -> str:
+        return names.resolve(name, namespace)
+
+    robot = Robot(namespace,
+                  node.create_publisher(PoseStamped, resolve(names.GOAL_POSE), qos.COMMAND),
+                  ActionClient(node, ExecuteMotion, resolve(names.EXECUTE_MOTION)),
+                  node.create_subscription(JointState, resolve(names.JOINT_STATES),
+                                           lambda _data: None, qos.STATE_POLLED, raw=True,
+                                           callback_group=NotForTheExecutor()))
     node.create_subscription(
-        DiagnosticArray, names.SIM_STATUS,
+        DiagnosticArray, resolve(names.SIM_STATUS),
         lambda m: robot.status.append((time_to_seconds(m.header.stamp),
                                        {kv.key: kv.value for kv in m.status[0].values})),
         qos.STATE)
-    node.create_subscription(JointTrajectory, names.JTC_JOINT_TRAJECTORY,
+    node.create_subscription(JointTrajectory, resolve(names.JTC_JOINT_TRAJECTORY),
                              lambda _m: robot.windows.append(time.monotonic()), qos.COMMAND)
     return robot
 
 
-def spin_all(robots: list[Robot], until, timeout_s: float) -> bool:
-    """Spin every robot's client until ``until()`` holds (bounded)."""
+def start_cell(n: int, domain_id: int, work_dir: Path, tool: str, record: bool) -> Cell:
+    """``./kr6 up --robots n [--record BAG]`` on ``domain_id`` (bring-up's own code: the
+    namespaces, base poses, one bridge and one recorder of every robot), and a client."""
+    runs_dir = work_dir / "runs"
+    bag = work_dir / "cell.mcap"
+    namespaces = [f"/robot{k}" for k in range(1, n + 1)]
+    params = {"motion_server": [f"tool:={tool}"], "robot_state_publisher": [f"tool:={tool}"],
+              "foxglove_bridge": ["port:=0"]}           # any free port: the host is shared
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):               # its status table: not a figure
+        rc = bringup.up(list(bringup.STACK), domain_id, str(bag) if record else None,
+                        runs_dir / "cell", ready_timeout_s=READY_TIMEOUT_S, params=params,
+                        namespaces=namespaces)
+    if rc != 0:
+        raise SystemExit(f"N={n}: the cell did not come up (see above)\n{out.getvalue()}")
+    session = ClientSession("kr6_bench_robots", domain_id)
+    robots = [robot_client(session, ns) for ns in namespaces]
+    pids = {rec.name: rec.pid for rec in bringup.stack_records(runs_dir)}
+    return Cell(runs_dir, bag, session, robots, pids)
+
+
+def spin_all(cell: Cell, until, timeout_s: float) -> bool:
+    """Spin this client until ``until()`` holds (bounded)."""
     deadline = time.monotonic() + timeout_s
     while not until():
         if time.monotonic() > deadline:
             return False
-        for robot in robots:
-            robot.spin_once()
+        cell.spin_once()
         time.sleep(0.001)
     return True
 
@@ -168,8 +209,7 @@ def spin_all(robots: list[Robot], until, timeout_s: float) -> bool:
 def ready(robot: Robot) -> bool:
     return (bool(robot.status) and len(robot.states) > 10
             and robot.goal_pub.get_subscription_count() > 0
-            and robot.motion.server_is_ready()
-            and all(p.alive() for p in robot.procs.values()))
+            and robot.motion.server_is_ready())
 
 
 def at_rest(robots: list[Robot]) -> bool:
@@ -178,25 +218,28 @@ def at_rest(robots: list[Robot]) -> bool:
                for r in robots)
 
 
-def goal_latencies(robots: list[Robot], tool: str) -> np.ndarray:
+def goal_latencies(cell: Cell, tool: str) -> np.ndarray:
     """Goal pose -> first window at this client (s), every robot at once, GOALS times."""
+    robots = cell.robots
     kin = Kinematics(tool=tool)
     X_start = kin.forward_kinematics(np.array(load_program().start_joints))
     latencies = []
     for k in range(GOALS):
-        spin_all(robots, lambda: at_rest(robots), 15.0)
+        spin_all(cell, lambda: at_rest(robots), 15.0)
         X = X_start.copy()
         X[1, 3] += GOAL_OFFSET_M if k % 2 else -GOAL_OFFSET_M
-        msg = PoseStamped(pose=pose_from_matrix(X))
-        msg.header.frame_id = "base_link"
+        msgs = []
         for robot in robots:
+            msg = PoseStamped(pose=pose_from_matrix(X))
+            msg.header.frame_id = names.frame_prefix(robot.namespace) + "base_link"
+            msgs.append(msg)
             robot.windows.clear()
         sent = time.monotonic()
-        for robot in robots:
+        for robot, msg in zip(robots, msgs):
             robot.goal_pub.publish(msg)
-        spin_all(robots, lambda: all(r.windows for r in robots), 2.0)
+        spin_all(cell, lambda: all(r.windows for r in robots), 2.0)
         latencies += [r.windows[0] - sent for r in robots if r.windows]
-    spin_all(robots, lambda: at_rest(robots), 15.0)
+    spin_all(cell, lambda: at_rest(robots), 15.0)
     return np.array(latencies)
 
 
@@ -206,8 +249,9 @@ class Figures:
 
     n: int
     machine_cpu: float            # fraction of one core (nproc cores in all)
-    stack_cpu: float              # the stacks' processes, fraction of one core
+    stack_cpu: float              # the cell's processes, fraction of one core
     rtf: list[float]
+    rtf_snapshots: list[int]      # status snapshots the RTF is fitted to
     missed: list[int]
     stalls: list[int]
     worst_lag_ms: list[float]
@@ -216,87 +260,120 @@ class Figures:
     stream_stalled: list[bool]
     ok: list[bool]
     latency: np.ndarray
-    drops: list[int]
+    drops: list[int]              # the recorder's, per robot (its namespace's topics)
+    shared_drops: int             # ... of the topics outside them (/tf, /tf_static ...)
     program_wall_s: float
 
     def holds_real_time(self) -> bool:
         return (all(abs(r - 1.0) <= RTF_TOLERANCE for r in self.rtf)
                 and not any(self.missed) and all(self.ok)
                 and all(abs(h / JOINT_STATES_HZ - 1.0) <= RATE_TOLERANCE for h in self.js_rate)
-                and not any(self.drops))
+                and not any(self.drops) and not self.shared_drops)
 
 
-def run_program_everywhere(robots: list[Robot]) -> tuple[list, float, float, float]:
-    """The milling program on every robot at once: (results, wall s, machine CPU, stack
-    CPU), CPU as fractions of one core over the program."""
+def run_program_everywhere(cell: Cell) -> tuple[list, float, float, float, tuple[float, float]]:
+    """The milling program on every robot at once: (results, wall s, machine CPU, cell
+    CPU, (start, end) on the wall clock (s since the epoch, as status stamps)), CPU as
+    fractions of one core over the program."""
+    robots = cell.robots
     goal = program_goal(load_program())
-    pids = [p.pid for r in robots for p in r.procs.values()]
+    pids = list(cell.pids.values())
     busy0, _ = machine_busy_s()
     cpu0 = sum(cpu_seconds(pid) for pid in pids)
-    t0 = time.monotonic()
+    t0, wall0 = time.monotonic(), time.time()
     sent = [r.motion.send_goal_async(goal) for r in robots]
-    spin_all(robots, lambda: all(s.done() for s in sent), 20.0)
+    spin_all(cell, lambda: all(s.done() for s in sent), 20.0)
     handles = [s.result() if s.done() else None for s in sent]
     futures = [h.get_result_async() if h is not None and h.accepted else None
                for h in handles]
-    spin_all(robots, lambda: all(f is None or f.done() for f in futures), PROGRAM_TIMEOUT_S)
+    spin_all(cell, lambda: all(f is None or f.done() for f in futures), PROGRAM_TIMEOUT_S)
     wall = time.monotonic() - t0
     busy1, _ = machine_busy_s()
     cpu1 = sum(cpu_seconds(pid) for pid in pids)
     results = [f.result().result if f is not None and f.done() else None for f in futures]
-    return results, wall, (busy1 - busy0) / wall, (cpu1 - cpu0) / wall
+    return results, wall, (busy1 - busy0) / wall, (cpu1 - cpu0) / wall, (wall0, time.time())
 
 
-def recorder_drops(robot: Robot) -> int:
-    """Drops the recorder of ``robot`` reported in its summary (after it stopped)."""
-    summaries = list((robot.procs["kr6_record"].log_path.parent).glob("bag*.summary.json"))
-    if not summaries:
-        return -1
-    return int(json.loads(summaries[0].read_text()).get("drops", -1))
+def window_rtf(status: list[tuple[float, dict[str, str]]], start: float, end: float
+               ) -> tuple[float, int]:
+    """(real-time factor, snapshots used): least-squares slope of steps x PHYSICS_DT
+    over the status stamps (wall s) of the snapshots published in [start, end]."""
+    inside = [(stamp, int(values["steps"])) for stamp, values in status
+              if start <= stamp <= end]
+    if len(inside) < 2:
+        return float("nan"), len(inside)
+    wall = np.array([w for w, _ in inside])
+    sim = np.array([k for _, k in inside], dtype=float) * PHYSICS_DT
+    return float(np.polyfit(wall - wall[0], sim - sim[0], 1)[0]), len(inside)
+
+
+def recorder_drops(bag: Path, namespaces: list[str]) -> tuple[list[int], int]:
+    """Drops the recorder's summary reports (after it stopped): per namespace (the
+    sequence gaps of the topics under it) and of the topics outside them (``/tf``,
+    ``/tf_static``, ``/rosout`` ...); -1 each without a summary."""
+    path = summary_path(bag)
+    if not path.exists():
+        return [-1] * len(namespaces), -1
+    per_ns = dict.fromkeys(namespaces, 0)
+    shared = 0
+    for topic, t in json.loads(path.read_text())["topics"].items():
+        owner = next((ns for ns in namespaces if topic.startswith(ns + "/")), None)
+        if owner is None:
+            shared += int(t["drops"])
+        else:
+            per_ns[owner] += int(t["drops"])
+    return [per_ns[ns] for ns in namespaces], shared
 
 
 def measure(n: int, tool: str, record: bool) -> Figures:
-    log_dir = Path(tempfile.mkdtemp(prefix=f"kr6-bench-robots-{n}-"))
-    robots: list[Robot] = []
+    work_dir = Path(tempfile.mkdtemp(prefix=f"kr6-bench-robots-{n}-"))
+    cell: Cell | None = None
     try:
-        for k in range(n):
-            robots.append(start_robot(k, log_dir, tool, record))
-        if not spin_all(robots, lambda: all(ready(r) for r in robots), READY_TIMEOUT_S):
-            raise SystemExit(f"N={n}: the stacks did not come up:\n" + "\n".join(
-                p.tail() for r in robots for p in r.procs.values() if not p.alive()))
-        spin_all(robots, lambda: False, 3.0)
-        latency = goal_latencies(robots, tool)
-        before = [dict(r.latest_status()) for r in robots]
-        before_wall = [r.status[-1][0] for r in robots]
-        first_state = [len(r.states) for r in robots]
-        results, wall, machine, stack = run_program_everywhere(robots)
-        spin_all(robots, lambda: False, 2.5)
-        after = [r.latest_status() for r in robots]
-        after_wall = [r.status[-1][0] for r in robots]
-        rtf, missed, stalls, lag, rate = [], [], [], [], []
-        for r, b, a, bw, aw, s0 in zip(robots, before, after, before_wall, after_wall,
-                                       first_state):
-            rtf.append((float(a["sim_time"]) - float(b["sim_time"])) / (aw - bw))
-            missed.append(round(float(a["sim_time"]) / PHYSICS_DT) - int(a["steps"]))
-            stalls.append(int(a["stalls"]) - int(b["stalls"]))
-            lag.append(float(a["worst_lag_ms"]))
-            got = r.states[s0:]
-            rate.append((len(got) - 1) / (got[-1] - got[0]) if len(got) > 1 else 0.0)
-        ok = [res is not None and res.error_code.val == ErrorCodes.SUCCESS for res in results]
-        deviation = [res.max_deviation_on_path * 1e3 if res is not None else float("nan")
-                     for res in results]
-        stalled = [res is not None and "stream stalled" in res.message for res in results]
-        drops = []
-        if record:
-            for r in robots:
-                r.procs["kr6_record"].stop()
-                drops.append(recorder_drops(r))
-        return Figures(n, machine, stack, rtf, missed, stalls, lag, rate, deviation, stalled,
-                       ok, latency, drops, wall)
+        with lease_domain() as lease:
+            try:
+                cell = start_cell(n, lease.domain_id, work_dir, tool, record)
+                robots = cell.robots
+                if not spin_all(cell, lambda: all(ready(r) for r in robots) and cell.alive(),
+                                READY_TIMEOUT_S):
+                    raise SystemExit(f"N={n}: this client does not reach every robot")
+                spin_all(cell, lambda: False, 3.0)
+                latency = goal_latencies(cell, tool)
+                results, wall, machine, stack, (start, end) = run_program_everywhere(cell)
+                spin_all(cell, lambda: False, 2.5)
+                before_stalls = [next((int(v["stalls"]) for stamp, v in reversed(r.status)
+                                       if stamp < start), 0) for r in robots]
+                rtf, used, missed, stalls, lag, rate = [], [], [], [], [], []
+                for r, stalls0 in zip(robots, before_stalls):
+                    fit, k = window_rtf(r.status, start, end)
+                    rtf.append(fit)
+                    used.append(k)
+                    a = r.latest_status()
+                    missed.append(round(float(a["sim_time"]) / PHYSICS_DT) - int(a["steps"]))
+                    stalls.append(int(a["stalls"]) - stalls0)
+                    lag.append(float(a["worst_lag_ms"]))
+                    got = [s for s in r.states if start <= s <= end]
+                    rate.append((len(got) - 1) / (got[-1] - got[0]) if len(got) > 1 else 0.0)
+                ok = [res is not None and res.error_code.val == ErrorCodes.SUCCESS
+                      for res in results]
+                deviation = [res.max_deviation_on_path * 1e3 if res is not None
+                             else float("nan") for res in results]
+                stalled = [res is not None and "stream stalled" in res.message
+                           for res in results]
+                cell.close_client()
+                cell.stop()
+                drops, shared = (recorder_drops(cell.bag, [r.namespace for r in robots])
+                                 if record else ([], 0))
+                return Figures(n, machine, stack, rtf, used, missed, stalls, lag, rate,
+                               deviation, stalled, ok, latency, drops, shared, wall)
+            finally:
+                if cell is not None:
+                    cell.close_client()
+                    cell.stop()
+                else:
+                    with contextlib.redirect_stdout(io.StringIO()):
+                        bringup.down(work_dir / "runs")
     finally:
-        for robot in robots:
-            robot.close()
-        shutil.rmtree(log_dir, ignore_errors=True)
+        shutil.rmtree(work_dir, ignore_errors=True)
 
 
 def report(f: Figures, base: Figures | None) -> None:
@@ -305,18 +382,22 @@ def report(f: Figures, base: Figures | None) -> None:
     print(f"\n== N = {f.n} robot(s): milling program on every one at once "
           f"({f.program_wall_s:.1f} s wall) ==")
     line = (f"CPU: whole machine {f.machine_cpu * 100:.0f} % of {cores * 100} % "
-            f"(other load included); the stacks {f.stack_cpu * 100:.0f} %, "
+            f"(other load included); the cell {f.stack_cpu * 100:.0f} %, "
             f"{per_robot * 100:.1f} % per robot")
     if base is not None:
         line += f" ({per_robot / (base.stack_cpu / base.n):.2f}x N=1's per robot)"
     print(line)
     for k in range(f.n):
-        print(f"  robot {k}: RTF {f.rtf[k]:.4f}, missed steps {f.missed[k]}, host stalls "
+        print(f"  robot{k + 1}: RTF {f.rtf[k]:.4f} ({f.rtf_snapshots[k]} snapshots), "
+              f"missed steps {f.missed[k]}, host stalls "
               f"{f.stalls[k]} (worst lag {f.worst_lag_ms[k]:.0f} ms), /joint_states "
               f"{f.js_rate[k]:.1f} Hz, path deviation {f.deviation_mm[k]:.3f} mm"
               f"{' (stream stalled)' if f.stream_stalled[k] else ''}"
               f"{'' if f.ok[k] else ' PROGRAM FAILED'}"
               + (f", recorder drops {f.drops[k]}" if f.drops else ""))
+    if f.drops:
+        print(f"  topics outside the robots' namespaces (/tf, /tf_static, ...): recorder "
+              f"drops {f.shared_drops}")
     p50 = float(np.median(f.latency)) if f.latency.size else float("nan")
     line = (f"goal pose -> first window: p50 {p50 * 1e3:.1f} ms, max "
             f"{f.latency.max() * 1e3 if f.latency.size else float('nan'):.1f} ms over "
@@ -333,13 +414,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default="1,2,4,8",
                         help="comma-separated N to measure (default 1,2,4,8)")
-    parser.add_argument("--no-record", action="store_true", help="no recorder per robot")
+    parser.add_argument("--no-record", action="store_true", help="no recorder")
     args = parser.parse_args()
     counts = [int(n) for n in args.robots.split(",")]
     tool = load_program().tool
-    print(f"cost per robot: N = {counts}, the whole stack per robot on its own ROS domain"
-          f"{'' if args.no_record else ' with a recorder each'}, {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.1f} at the start")
+    print(f"cost per robot: N = {counts}, the whole stack per robot in /robot1 .. /robotN "
+          f"on one private ROS domain, one foxglove_bridge"
+          f"{'' if args.no_record else ' and one recorder of every robot'}; "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    print(f"RTF: least-squares slope of each sim's steps x {PHYSICS_DT * 1e3:g} ms over its "
+          "wall clock, from its 1 Hz kr6/sim/status snapshots (steps, header stamp) during "
+          "the program; "
+          "/joint_states Hz: messages this client took per second of their stamps, "
+          "during the program")
     figures: list[Figures] = []
     for n in counts:
         figures.append(measure(n, tool, not args.no_record))

@@ -295,6 +295,12 @@ def _read_state(runs_dir: Path) -> tuple[Path, dict]:
             from None
 
 
+def stack_records(runs_dir: Path) -> list[NodeRecord]:
+    """The nodes (key, pid, log) of the newest stack ``up`` started under ``runs_dir``;
+    BringupError if there is none."""
+    return [NodeRecord(**n) for n in _read_state(runs_dir)[1]["nodes"]]
+
+
 def _current_stack(runs_dir: Path) -> tuple[list[NodeRecord], int] | None:
     """The nodes and domain of the newest stack, or None (said on stderr)."""
     try:
