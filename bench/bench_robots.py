@@ -261,7 +261,7 @@ class Figures:
     ok: list[bool]
     latency: np.ndarray
     drops: list[int]              # the recorder's, per robot (its namespace's topics)
-    shared_drops: int             # ... of the topics outside them (/tf, /tf_static ...)
+    shared_drops: dict[str, int]  # ... of the topics outside them (/tf ...), by topic
     program_wall_s: float
 
     def holds_real_time(self) -> bool:
@@ -307,21 +307,22 @@ def window_rtf(status: list[tuple[float, dict[str, str]]], start: float, end: fl
     return float(np.polyfit(wall - wall[0], sim - sim[0], 1)[0]), len(inside)
 
 
-def recorder_drops(bag: Path, namespaces: list[str]) -> tuple[list[int], int]:
+def recorder_drops(bag: Path, namespaces: list[str]) -> tuple[list[int], dict[str, int]]:
     """Drops the recorder's summary reports (after it stopped): per namespace (the
     sequence gaps of the topics under it) and of the topics outside them (``/tf``,
-    ``/tf_static``, ``/rosout`` ...); -1 each without a summary."""
+    ``/tf_static``, ``/rosout`` ..., by topic: those with drops); -1 each without a
+    summary."""
     path = summary_path(bag)
     if not path.exists():
-        return [-1] * len(namespaces), -1
+        return [-1] * len(namespaces), {"(no recorder summary)": -1}
     per_ns = dict.fromkeys(namespaces, 0)
-    shared = 0
+    shared: dict[str, int] = {}
     for topic, t in json.loads(path.read_text())["topics"].items():
         owner = next((ns for ns in namespaces if topic.startswith(ns + "/")), None)
-        if owner is None:
-            shared += int(t["drops"])
-        else:
+        if owner is not None:
             per_ns[owner] += int(t["drops"])
+        elif t["drops"]:
+            shared[topic] = int(t["drops"])
     return [per_ns[ns] for ns in namespaces], shared
 
 
@@ -362,7 +363,7 @@ def measure(n: int, tool: str, record: bool) -> Figures:
                 cell.close_client()
                 cell.stop()
                 drops, shared = (recorder_drops(cell.bag, [r.namespace for r in robots])
-                                 if record else ([], 0))
+                                 if record else ([], {}))
                 return Figures(n, machine, stack, rtf, used, missed, stalls, lag, rate,
                                deviation, stalled, ok, latency, drops, shared, wall)
             finally:
@@ -397,7 +398,8 @@ def report(f: Figures, base: Figures | None) -> None:
               + (f", recorder drops {f.drops[k]}" if f.drops else ""))
     if f.drops:
         print(f"  topics outside the robots' namespaces (/tf, /tf_static, ...): recorder "
-              f"drops {f.shared_drops}")
+              f"drops {sum(f.shared_drops.values())}"
+              + "".join(f", {topic} {k}" for topic, k in f.shared_drops.items()))
     p50 = float(np.median(f.latency)) if f.latency.size else float("nan")
     line = (f"goal pose -> first window: p50 {p50 * 1e3:.1f} ms, max "
             f"{f.latency.max() * 1e3 if f.latency.size else float('nan'):.1f} ms over "
