@@ -336,7 +336,15 @@ def measure(n: int, tool: str, record: bool) -> Figures:
                 robots = cell.robots
                 if not spin_all(cell, lambda: all(ready(r) for r in robots) and cell.alive(),
                                 READY_TIMEOUT_S):
-                    raise SystemExit(f"N={n}: this client does not reach every robot")
+                    dead = [key for key, pid in cell.pids.items() if not pid_alive(pid)]
+                    missing = [f"{r.namespace} (status {len(r.status)}, /joint_states "
+                               f"{len(r.states)}, goal pose subscribers "
+                               f"{r.goal_pub.get_subscription_count()}, action server "
+                               f"{'ready' if r.motion.server_is_ready() else 'not ready'})"
+                               for r in robots if not ready(r)]
+                    raise SystemExit(f"N={n}: this client does not reach every robot within "
+                                     f"{READY_TIMEOUT_S:.0f} s: {', '.join(missing) or '-'}; "
+                                     f"exited: {', '.join(dead) or '-'}")
                 spin_all(cell, lambda: False, 3.0)
                 latency = goal_latencies(cell, tool)
                 results, wall, machine, stack, (start, end) = run_program_everywhere(cell)
