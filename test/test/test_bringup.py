@@ -23,6 +23,9 @@ from kr6_system_tests.harness import run_cli
 UP_TIMEOUT_S = 90.0
 DOWN_TIMEOUT_S = 60.0
 EXIT_WAIT_S = 10.0
+#: ``./kr6 topics`` runs: with a CPU hog beside it a node may announce its topics after
+#: one run has seen the others settle (discovery is per participant).
+TOPICS_TRIES = 3
 
 
 def _bringup(runs_dir, *args: str, env: dict, timeout: float) -> subprocess.CompletedProcess:
@@ -132,9 +135,13 @@ def test_up_two_robots_namespaced_recorded_and_addressed_by_the_clients(tmp_path
                 pose = re.findall(r"-?\d+\.\d+", fk.stdout)     # x y z, then qx qy qz qw
                 ik, _ = run_cli(env, "ik", *pose, "--namespace", ns, "--timeout", "10")
                 assert ik.returncode == 0 and ik.stdout.startswith("best"), ik.stderr
-            topics, _ = run_cli(env, "topics", "--namespace", "robot2", "--timeout", "10")
-            listed = {line.split()[0] for line in topics.stdout.splitlines()}
-            assert {"/robot2/joint_states", "/tf_static"} <= listed, topics.stdout
+            wanted = {"/robot2/joint_states", "/robot2/robot_description", "/tf_static"}
+            for _ in range(TOPICS_TRIES):      # a starved node may announce itself late
+                topics, _ = run_cli(env, "topics", "--namespace", "robot2", "--timeout", "10")
+                listed = {line.split()[0] for line in topics.stdout.splitlines()}
+                if wanted <= listed:
+                    break
+            assert wanted <= listed, topics.stdout
             assert not {t for t in listed if t.startswith("/robot1/")}, topics.stdout
             root, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--timeout", "2")
             assert root.returncode == EXIT_NO_ANSWER, root.stdout + root.stderr
