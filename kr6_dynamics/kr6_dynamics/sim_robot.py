@@ -58,7 +58,7 @@ preallocated buffers and on read-only views of the live state
 (:meth:`SimRobot._servo_torques`), the physics step skips re-validating the node's own
 arrays (``PhysicsStepper.step_unchecked``; commands are validated when they arrive), and
 /joint_states messages are reused. In ``realtime`` the loop wakes every ``wake_period``
-(8 ms: two publish periods, 8 steps at 1 kHz) and runs the steps since: most of the
+(4 ms: one publish period, 4 steps at 1 kHz) and runs the steps since: most of the
 cost of a 1 kHz Python loop is waking up (``bench/bench_motion.py`` prints the idle CPU). In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
 """
@@ -280,11 +280,12 @@ class SimRobot(Node):
                             "as fast as the wall clock; as Gazebo's real_time_factor); "
                             "may be set while running. fast runs as fast as it can",
                 floating_point_range=positive(0.01, 100.0))),
-            "wake_period": (0.008, desc(
+            "wake_period": (0.004, desc(
                 "realtime clock: the physics thread wakes this often (s) and runs the steps "
                 "of the publish periods since (each /joint_states leaves with its own stamp): "
-                "waking costs more than the physics, so 8 ms (two publish periods) halves "
-                "the idle CPU of 4 ms; commands take effect up to this late",
+                "4 ms (one publish period) sends /joint_states evenly at 250 Hz; 8 ms sends "
+                "them in pairs and saves about 1 % of a core; commands take effect up to "
+                "this late",
                 floating_point_range=positive(0.0001, 0.1))),
             "allow_nonzero_velocity_at_trajectory_end": (True, desc(
                 "joint_trajectory_controller: accept trajectories whose last point moves "
