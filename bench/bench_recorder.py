@@ -10,8 +10,8 @@ Prints the CPU of each process (from ``/proc``: user + system time of all thread
 the measured window), what recording adds, messages sent/recorded/dropped per topic, and
 whether each bag reads back whole with the ``mcap`` reader (CRC checks on) and with
 ``rosbags``. Then the real stack (``--stack-seconds`` per run): sim_robot publishing
-/joint_states at 1 kHz, motion_server streaming the 250 Hz setpoints of a continuous
-program, kinematics_server, dynamics_server, robot_state_publisher -- without and
+/joint_states at 1 kHz, motion_server streaming the windows of a continuous program
+to the joint_trajectory_controller, kinematics_server, dynamics_server, robot_state_publisher -- without and
 with ``kr6_record`` in both modes.
 
 Targets: zero drops; recording adds <= 10 % CPU (of one core) to the stack.
@@ -141,7 +141,8 @@ def stack_phase(session: Any, procs: dict[str, NodeProcess], q0: Any, seconds: f
     if bag is not None:
         recorder = start_recorder(bag, extra, session.env, session.log_dir)
         session.processes.append(recorder)
-        recorder.wait_for_log("recording /joint_states", "recording /kr6/joint_setpoint",
+        recorder.wait_for_log("recording /joint_states",
+                              f"recording /{names.JTC_JOINT_TRAJECTORY}",
                               timeout_s=READY_TIMEOUT_S)
         measured["kr6_record"] = recorder
     client = ActionClient(session.node, ExecuteMotion, names.EXECUTE_MOTION)
@@ -196,7 +197,8 @@ def run_stack(seconds: float, workdir: Path) -> bool:
             rec = loaded.share("kr6_record")
             added = stack_loaded + rec - stack_alone
             counts = ", ".join(f"{t} {summary['topics'].get(t, {}).get('count', 0)}"
-                               for t in ("/joint_states", "/kr6/joint_setpoint", "/tf"))
+                               for t in ("/joint_states", f"/{names.JTC_JOINT_TRAJECTORY}",
+                                         "/tf"))
             print(f"recording ({mode:<13}): stack {stack_loaded * 100:6.1f} %, kr6_record "
                   f"{rec * 100:4.1f} %: adds {added * 100:5.1f} % of a core in total "
                   f"({added / stack_alone * 100:5.1f} % of the stack's own CPU); "
