@@ -366,7 +366,12 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     slow.wait_for_channels([JOINT_STATES, BULK_TOPIC], START_TIMEOUT_S)
     slow.subscribe(JOINT_STATES)
     slow.subscribe(BULK_TOPIC)
-    assert fast.poll_until(lambda: JOINT_STATES in fast.received, RECEIVE_TIMEOUT_S)
+    # the bridge subscribes on ROS when a client does: wait until that reader is seen
+    assert ros.spin_until(lambda: ros.node.count_subscribers(JOINT_STATES) >= 2,
+                          START_TIMEOUT_S), f"the bridge did not subscribe " \
+        f"{JOINT_STATES}\n{bridge.proc.tail(40)}"
+    assert fast.poll_until(lambda: JOINT_STATES in fast.received, RECEIVE_TIMEOUT_S), \
+        bridge.proc.tail(40)
     until_received(ros, bulk, [slow], lambda: bridge.proc.tail(40))
     assert slow.poll_until(lambda: JOINT_STATES in slow.received, RECEIVE_TIMEOUT_S)
     first_bulk = bulk.sent
