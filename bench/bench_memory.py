@@ -9,8 +9,9 @@
    the resident size, tracemalloc's peak of the Python allocations (``--trace`` only: it
    slows the message build 5x), and the resident size once everything is freed, before
    and after ``release_free_memory`` (gc + glibc ``malloc_trim``).
-2. **motion_server** (with sim_robot, on a private domain): its resident size idle, the
-   peak (VmHWM) while the program is planned and published and runs, and after the goal
+2. **motion_server** (with sim_robot, on a private domain): its resident size idle (after a
+   :data:`WARMUP_SEGMENTS`-segment goal, once the action server dropped it; the size
+   before any goal is printed too), the peak (VmHWM) while the program is planned and published and runs, and after the goal
    ended (canceled after ``--run-seconds``, or at its end with ``--full``), against the
    target: back within 20 MB of idle.
 """
@@ -38,7 +39,7 @@ from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.motion import MotionPlanner, MotionSegment
 from kr6_system_tests.faults import result_of, send_goal, start_and_wait, subscribe_joint_states
 from kr6_system_tests.harness import ros_test_session
-from kr6_kinematics.motion_server import RESULT_TIMEOUT_S
+from kr6_kinematics.motion_server import DROPPED_POLL_S, RESULT_TIMEOUT_S
 from ros_bench import SWING, verdict
 
 MB = 2**20
@@ -47,6 +48,9 @@ JOINT_STATES_HZ = 250.0
 Q_START = np.array([0.0, 0.0, 0.0, 0.0, np.pi / 2, 0.0])
 SAMPLE_PERIOD_S = 0.1
 SETTLE_S = 3.0
+#: Segments of the goal run before "idle" is measured (what a server that has worked
+#: rests at: shared-library code pages faulted in, first-use caches filled).
+WARMUP_SEGMENTS = 10
 
 
 def program(q0: np.ndarray, segments: int, amplitude: float) -> list[MotionSegment]:
@@ -55,6 +59,13 @@ def program(q0: np.ndarray, segments: int, amplitude: float) -> list[MotionSegme
     return [MotionSegment.ptp(joint_target=q0 + (swing if k % 2 == 0 else 0.0),
                               velocity_scaling=0.5, acceleration_scaling=0.5)
             for k in range(segments)]
+
+
+def goal_msgs(q0: np.ndarray, segments: int, amplitude: float) -> list[MotionSegmentMsg]:
+    """The ExecuteMotion goal's segments of :func:`program`."""
+    return [MotionSegmentMsg(type=MotionSegmentMsg.PTP, joint_target=s.joint_target.tolist(),
+                             velocity_scaling=0.5, acceleration_scaling=0.5)
+            for s in program(q0, segments, amplitude)]
 
 
 def measure(label: str, make: Callable[[], object], trace: bool, per: int,
@@ -137,12 +148,13 @@ def bench_server(segments: int, amplitude: float, run_seconds: float, full: bool
         pid = procs["motion_server"].pid
         ros.spin_until(lambda: bool(status), 10.0)
         ros.spin_for(SETTLE_S)
+        cold = rss_bytes(pid)
+        q0 = np.array(log.q[-1])
+        result_of(ros, send_goal(ros, goal_msgs(q0, WARMUP_SEGMENTS, amplitude)))
+        ros.spin_for(RESULT_TIMEOUT_S + DROPPED_POLL_S + 2.0)
         idle = rss_bytes(pid)
         ran_out = int(status.get("trajectories_ran_out", 0))
-        q0 = np.array(log.q[-1])
-        goal = [MotionSegmentMsg(type=MotionSegmentMsg.PTP, joint_target=s.joint_target.tolist(),
-                                 velocity_scaling=0.5, acceleration_scaling=0.5)
-                for s in program(q0, segments, amplitude)]
+        goal = goal_msgs(q0, segments, amplitude)
         t0 = time.monotonic()
         handle = send_goal(ros, goal)
         accepted = time.monotonic() - t0
@@ -157,16 +169,20 @@ def bench_server(segments: int, amplitude: float, run_seconds: float, full: bool
         peak = peak_rss_bytes(pid)
         ros.spin_for(SETTLE_S)
         soon = rss_bytes(pid)
-        ros.spin_for(RESULT_TIMEOUT_S + 1.0 - SETTLE_S)
+        ros.spin_for(RESULT_TIMEOUT_S + DROPPED_POLL_S + 2.0 - SETTLE_S)
         after = rss_bytes(pid)
         ran_out = int(status.get("trajectories_ran_out", 0)) - ran_out
     print(f"goal accepted after {accepted:.2f} s; result: {result.message[:90]}")
     print(f"trajectories that ran out on the controller meanwhile: {ran_out} (0 unless the "
           f"stream stalled)")
+    print(f"motion_server RSS: cold {cold / MB:.0f} MB, idle after a {WARMUP_SEGMENTS}-segment "
+          f"warm-up goal {idle / MB:.0f} MB (+{(idle - cold) / MB:.0f}: code pages and "
+          f"first-use caches)")
     print(f"motion_server RSS: idle {idle / MB:.0f} MB, peak {peak / MB:.0f} MB "
           f"(+{(peak - idle) / MB:.0f}), {SETTLE_S:.0f} s after the goal ended "
           f"{soon / MB:.0f} MB (+{(soon - idle) / MB:.0f}); once the action server has "
-          f"dropped the ended goal (result_timeout {RESULT_TIMEOUT_S:.0f} s) "
+          f"dropped the ended goal (result_timeout {RESULT_TIMEOUT_S:.0f} s) and "
+          f"given its memory back "
           f"{after / MB:.0f} MB (+{(after - idle) / MB:.0f} MB; target <= +20 MB) "
           f"{verdict(after - idle <= AFTER_TARGET_BYTES)}")
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Callable
 
@@ -101,6 +102,11 @@ MAX_PATH_POSES = 2_000
 #: An ended goal's request and result are kept this long for late result requests
 #: (rclpy's default of 900 s keeps a 5,000-segment request, 7 MB, for 15 minutes).
 RESULT_TIMEOUT_S = 10.0
+#: An ended goal is checked this often (wall s) for having been dropped by the action
+#: server (about RESULT_TIMEOUT_S after its end); its memory is given back then, or after
+#: DROPPED_WAIT_S at the latest.
+DROPPED_POLL_S = 1.0
+DROPPED_WAIT_S = RESULT_TIMEOUT_S + 30.0
 #: A measured start state up to this far outside a joint limit (rad, the end stops'
 #: band: 0.5 deg) is planned from the limit (the controller brings the robot back).
 START_LIMIT_BAND = math.radians(0.5)
@@ -229,6 +235,11 @@ class MotionServer(Node):
                                     result_timeout=RESULT_TIMEOUT_S)
         self._timer = self.create_timer(self._period, self._stream)
         self._timer.cancel()
+        self._ended_goals: list[weakref.ref] = []
+        self._ended_deadline = 0.0
+        self._dropped_timer = self.create_timer(DROPPED_POLL_S, self._release_dropped_goals,
+                                                clock=steady_clock())
+        self._dropped_timer.cancel()
         self.get_logger().info(
             f"windows of {(self._period + self._lead) * 1e3:.0f} ms every "
             f"{self._period * 1e3:.0f} ms to {names.JTC_JOINT_TRAJECTORY}, tool "
@@ -464,6 +475,14 @@ class MotionServer(Node):
             await node_sleep(self, 0.02, wall)
 
     async def _execute(self, goal_handle) -> ExecuteMotion.Result:
+        try:
+            return await self._run_goal(goal_handle)
+        finally:
+            self._ended_goals.append(weakref.ref(goal_handle))
+            self._ended_deadline = time.monotonic() + DROPPED_WAIT_S
+            self._dropped_timer.reset()
+
+    async def _run_goal(self, goal_handle) -> ExecuteMotion.Result:
         result = ExecuteMotion.Result()
         await self._wait_for_state()
         try:
@@ -492,6 +511,17 @@ class MotionServer(Node):
         finally:
             del active
             release_free_memory()
+
+    def _release_dropped_goals(self) -> None:
+        """Timer: once the action server has dropped every ended goal (its request, a
+        5,000-segment program is 7 MB of Python objects, is freed then), give the freed
+        memory back to the system (``bench/bench_memory.py``)."""
+        self._ended_goals = [ref for ref in self._ended_goals if ref() is not None]
+        if self._ended_goals and time.monotonic() < self._ended_deadline:
+            return
+        self._ended_goals.clear()
+        self._dropped_timer.cancel()
+        release_free_memory()
 
     async def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
         started = active.t0

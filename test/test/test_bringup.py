@@ -41,6 +41,20 @@ def _wait_gone(pids: list[int], timeout_s: float) -> list[int]:
     return [p for p in pids if pid_alive(p)]
 
 
+def _down_and_gone(runs_dir, env: dict, pids: list[int]) -> None:
+    """``down`` succeeds and every node of the stack has exited (bounded)."""
+    down = _bringup(runs_dir, "down", env=env, timeout=DOWN_TIMEOUT_S)
+    assert down.returncode == 0, down.stdout + down.stderr
+    assert not _wait_gone(pids, EXIT_WAIT_S)
+
+
+def _kill_survivors(pids: list[int]) -> None:
+    """SIGKILL what a failed test left of its stack."""
+    for pid in pids:
+        if pid_alive(pid):
+            os.kill(pid, signal.SIGKILL)
+
+
 def test_up_status_kill_down_leaves_nothing_behind(tmp_path):
     runs = tmp_path / "runs"
     with lease_domain() as lease:
@@ -72,13 +86,9 @@ def test_up_status_kill_down_leaves_nothing_behind(tmp_path):
             others = [n["pid"] for n in state["nodes"] if n["name"] != "kinematics_server"]
             assert all(pid_alive(p) for p in others), status.stdout
 
-            down = _bringup(runs, "down", env=env, timeout=DOWN_TIMEOUT_S)
-            assert down.returncode == 0, down.stdout + down.stderr
-            assert not _wait_gone(pids, EXIT_WAIT_S)
+            _down_and_gone(runs, env, pids)
         finally:
-            for pid in pids:
-                if pid_alive(pid):
-                    os.kill(pid, signal.SIGKILL)
+            _kill_survivors(pids)
 
 
 def test_up_reports_a_node_that_cannot_start(tmp_path):
@@ -146,13 +156,9 @@ def test_up_two_robots_namespaced_recorded_and_addressed_by_the_clients(tmp_path
             root, _ = run_cli(env, "fk", "0", "0", "0", "0", "0", "0", "--timeout", "2")
             assert root.returncode == EXIT_NO_ANSWER, root.stdout + root.stderr
 
-            down = _bringup(runs, "down", env=env, timeout=DOWN_TIMEOUT_S)
-            assert down.returncode == 0, down.stdout + down.stderr
-            assert not _wait_gone(pids, EXIT_WAIT_S)
+            _down_and_gone(runs, env, pids)
         finally:
-            for pid in pids:
-                if pid_alive(pid):
-                    os.kill(pid, signal.SIGKILL)
+            _kill_survivors(pids)
     times: dict[str, list[int]] = {}
     bases = {}
     for channel, _schema, message in bag_tools.iter_messages(bag):
