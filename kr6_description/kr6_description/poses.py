@@ -15,11 +15,11 @@ Every function accepts a single pose/rotation or a batch with leading dimensions
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: Component order of every quaternion in kr6.
 QUATERNION_ORDER = "xyzw"
@@ -53,6 +53,16 @@ class PoseError:
 #: Arrays up to this size are checked for NaN/inf in plain Python (numpy's per-call
 #: overhead dominates below it).
 _SMALL_ARRAY = 64
+
+
+@functools.cache
+def scipy_rotation():
+    """scipy's ``Rotation`` class, imported at first use: ``import scipy.spatial`` takes
+    0.23 s and 35 MB of resident memory in every process (``python -X importtime``;
+    ``./kr6 bench bringup`` and ``./kr6 bench memory`` showed it in every node), while
+    most nodes only ever take the hand-written single-pose paths below."""
+    from scipy.spatial.transform import Rotation
+    return Rotation
 
 
 def _all_finite(array: np.ndarray) -> bool:
@@ -106,19 +116,19 @@ def rotation_from_quaternion(quat_xyzw: np.ndarray,
                              tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
     """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4) (scipy ``Rotation``)."""
     quat = check_unit_quaternion(quat_xyzw, tol)
-    return Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(quat.shape[:-1] + (3, 3))
+    return scipy_rotation().from_quat(quat.reshape(-1, 4)).as_matrix().reshape(quat.shape[:-1] + (3, 3))
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit xyzw quaternion(s) (..., 4) with ``w >= 0`` of rotation matrices (..., 3, 3).
 
-    scipy ``Rotation.from_matrix`` (accurate everywhere, also at 180 degrees).
+    scipy ``scipy_rotation().from_matrix`` (accurate everywhere, also at 180 degrees).
 
     >>> quaternion_from_rotation(np.diag([1.0, -1.0, -1.0]))
     array([1., 0., 0., 0.])
     """
     R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
-    quat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=False)
+    quat = scipy_rotation().from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=False)
     quat = np.where(quat[:, 3:4] < 0.0, -quat, quat)
     return quat.reshape(R.shape[:-2] + (4,))
 
@@ -244,7 +254,7 @@ def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
            [ 0.,  0.,  1.]])
     """
     rpy = _as_array(rpy, (3,), "rpy", InvalidPoseError)
-    R = Rotation.from_euler("xyz", rpy.reshape(-1, 3)).as_matrix()
+    R = scipy_rotation().from_euler("xyz", rpy.reshape(-1, 3)).as_matrix()
     return R.reshape(rpy.shape[:-1] + (3, 3))
 
 
@@ -278,7 +288,7 @@ def rotation_angle(R_1: np.ndarray, R_2: np.ndarray) -> float | np.ndarray:
     R_1 = _as_array(R_1, (3, 3), "rotation", InvalidPoseError)
     R_2 = _as_array(R_2, (3, 3), "rotation", InvalidPoseError)
     E = np.swapaxes(R_1, -1, -2) @ R_2
-    angle = Rotation.from_matrix(E.reshape(-1, 3, 3)).magnitude().reshape(E.shape[:-2])
+    angle = scipy_rotation().from_matrix(E.reshape(-1, 3, 3)).magnitude().reshape(E.shape[:-2])
     return _scalar_or_array(angle)
 
 

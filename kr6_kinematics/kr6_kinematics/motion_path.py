@@ -9,7 +9,7 @@ tool0 T in base_link B. Position and orientation share the normalised parameter
 * orientation: quaternion slerp from start to end, written with rotation matrices as
   ``R_BT(sigma) = R0 Exp(sigma theta k)`` where ``theta k`` is the rotation vector of
   ``R0^T R1`` with ``theta`` in [0, pi] (the shorter way round); ``Exp`` and the rotation
-  vector are scipy ``Rotation.from_rotvec`` / ``as_rotvec``.
+  vector are scipy ``scipy_rotation().from_rotvec`` / ``as_rotvec``.
 
 ``length = max(arc length, rho * theta)``: ``s`` is the arc length of tool0 unless the
 reorientation dominates; then (and for a pure reorientation) it is the *equivalent
@@ -23,7 +23,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from kr6_description.poses import scipy_rotation
 
 #: Shorter paths, circle radii, via-point distances and rotations are "zero" (m, rad).
 GEOMETRY_TOLERANCE = 1e-9
@@ -104,7 +105,7 @@ class CartesianPath:
     @staticmethod
     def _slerp_axis(X_start: np.ndarray, X_end: np.ndarray) -> tuple[float, np.ndarray]:
         R0 = X_start[:3, :3]
-        vec = Rotation.from_matrix(R0.T @ X_end[:3, :3]).as_rotvec()
+        vec = scipy_rotation().from_matrix(R0.T @ X_end[:3, :3]).as_rotvec()
         theta = float(np.linalg.norm(vec))
         if theta < GEOMETRY_TOLERANCE:
             return 0.0, np.array([0.0, 0.0, 1.0])
@@ -132,7 +133,7 @@ class CartesianPath:
         X = np.zeros((sigma.size, 4, 4))
         R0 = self.X_start[:3, :3]
         axis_T = R0.T @ self.axis_B
-        X[:, :3, :3] = R0 @ Rotation.from_rotvec(
+        X[:, :3, :3] = R0 @ scipy_rotation().from_rotvec(
             (sigma * self.rotation_angle)[:, None] * axis_T).as_matrix()
         X[:, :3, 3] = self.positions(s)
         X[:, 3, 3] = 1.0
