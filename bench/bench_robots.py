@@ -15,9 +15,10 @@ Then:
   each sim's real-time factor, missed physics steps (steps run against simulated
   time), host stalls and worst step lag, the ``/joint_states`` this client received per
   second of their stamps (a lost message lowers it), the path deviation each program
-  reports and the recorder's drops per robot (its own accounting: sequence gaps per
-  topic, ``FILE.summary.json``; the topics outside the namespaces, ``/tf`` and
-  ``/tf_static`` shared by the robots among them, counted apart).
+  reports and the recording's drops per robot (:func:`recorder_drops`: the recorder's
+  sequence gaps of the robot's topics, and its ``/tf`` messages missing from the bag,
+  matched by stamp to its recorded ``/joint_states``; other topics outside the
+  namespaces counted apart).
 
 Real-time factor: the slope (least squares) of the sim's steps x physics dt over the
 wall clock, both from the sim's own 1 Hz ``kr6/sim/status`` snapshots (``steps``; the
@@ -52,11 +53,13 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory
 
 from kr6_bringup_scripts import bringup
 from kr6_bringup_scripts.bag.cdr import header_stamp_ns
 from kr6_bringup_scripts.bag.metadata import summary_path
+from kr6_bringup_scripts.bag.tools import iter_messages
 from kr6_bringup_scripts.domain import lease_domain
 from kr6_bringup_scripts.processes import pid_alive
 from kr6_bringup_scripts.program_runner import program_goal
@@ -261,7 +264,7 @@ class Figures:
     ok: list[bool]
     latency: np.ndarray
     drops: list[int]              # the recorder's, per robot (its namespace's topics)
-    shared_drops: dict[str, int]  # ... of the topics outside them (/tf ...), by topic
+    shared_drops: dict[str, int]  # ... of the other topics outside them, by topic
     program_wall_s: float
 
     def holds_real_time(self) -> bool:
@@ -308,22 +311,61 @@ def window_rtf(status: list[tuple[float, dict[str, str]]], start: float, end: fl
 
 
 def recorder_drops(bag: Path, namespaces: list[str]) -> tuple[list[int], dict[str, int]]:
-    """Drops the recorder's summary reports (after it stopped): per namespace (the
-    sequence gaps of the topics under it) and of the topics outside them (``/tf``,
-    ``/tf_static``, ``/rosout`` ..., by topic: those with drops); -1 each without a
-    summary."""
+    """Drops of the recording: per namespace, the recorder's own count (sequence gaps of
+    the topics under it, ``FILE.summary.json``; -1 if it could not count one of them)
+    plus that robot's ``/tf`` messages missing from the bag; and of the other topics
+    outside the namespaces with a counted drop, by topic; -1 each without a summary.
+
+    ``/tf`` has one writer per robot, whose sequence numbers the recorder cannot tell
+    apart (its count there is unknown), so it is checked here from the bag itself:
+    robot_state_publisher stamps each TFMessage with the stamp of its ``/joint_states``
+    message, so every recorded ``NS/joint_states`` stamp between that robot's first and
+    last recorded ``/tf`` stamp must have its ``/tf`` message (frames ``NS/...``).
+    """
     path = summary_path(bag)
     if not path.exists():
         return [-1] * len(namespaces), {"(no recorder summary)": -1}
-    per_ns = dict.fromkeys(namespaces, 0)
+    per_ns = tf_missing(bag, namespaces)
+    unknown = set()
     shared: dict[str, int] = {}
     for topic, t in json.loads(path.read_text())["topics"].items():
         owner = next((ns for ns in namespaces if topic.startswith(ns + "/")), None)
-        if owner is not None:
+        if owner is not None and t["drops"] is None:
+            unknown.add(owner)
+        elif owner is not None:
             per_ns[owner] += int(t["drops"])
-        elif t["drops"]:
+        elif t["drops"] and topic != "/tf":
             shared[topic] = int(t["drops"])
-    return [per_ns[ns] for ns in namespaces], shared
+    return [-1 if ns in unknown else per_ns[ns] for ns in namespaces], shared
+
+
+def tf_missing(bag: Path, namespaces: list[str]) -> dict[str, int]:
+    """Per namespace: its recorded /joint_states stamps (within its recorded /tf span)
+    without a recorded /tf message of the same stamp."""
+    states = {ns: set() for ns in namespaces}
+    tf = {ns: set() for ns in namespaces}
+    topics = {ns + "/joint_states": ns for ns in namespaces}
+    for channel, _schema, message in iter_messages(bag, [*topics, "/tf"]):
+        if channel.topic == "/tf":
+            msg = deserialize_message(message.data, TFMessage)
+            if msg.transforms:
+                frame = "/" + msg.transforms[0].child_frame_id
+                owner = next((ns for ns in namespaces if frame.startswith(ns + "/")), None)
+                if owner is not None:
+                    stamp = msg.transforms[0].header.stamp
+                    tf[owner].add(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        else:
+            stamp = header_stamp_ns(message.data)
+            if stamp is not None:
+                states[topics[channel.topic]].add(stamp)
+    missing = {}
+    for ns in namespaces:
+        if not tf[ns]:
+            missing[ns] = len(states[ns])
+            continue
+        lo, hi = min(tf[ns]), max(tf[ns])
+        missing[ns] = len({t for t in states[ns] if lo <= t <= hi} - tf[ns])
+    return missing
 
 
 def measure(n: int, tool: str, record: bool) -> Figures:
@@ -403,10 +445,10 @@ def report(f: Figures, base: Figures | None) -> None:
               f"{f.js_rate[k]:.1f} Hz, path deviation {f.deviation_mm[k]:.3f} mm"
               f"{' (stream stalled)' if f.stream_stalled[k] else ''}"
               f"{'' if f.ok[k] else ' PROGRAM FAILED'}"
-              + (f", recorder drops {f.drops[k]}" if f.drops else ""))
+              + (f", recorded drops {f.drops[k]} (its topics and its /tf)" if f.drops else ""))
     if f.drops:
-        print(f"  topics outside the robots' namespaces (/tf, /tf_static, ...): recorder "
-              f"drops {sum(f.shared_drops.values())}"
+        print(f"  other topics outside the robots' namespaces (/tf_static, /rosout, ...): "
+              f"recorder drops {sum(f.shared_drops.values())}"
               + "".join(f", {topic} {k}" for topic, k in f.shared_drops.items()))
     p50 = float(np.median(f.latency)) if f.latency.size else float("nan")
     line = (f"goal pose -> first window: p50 {p50 * 1e3:.1f} ms, max "

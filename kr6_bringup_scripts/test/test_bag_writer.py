@@ -275,16 +275,38 @@ def test_gap_detector_counts_sequence_and_stamp_gaps():
     stamps = [k * MS for k in range(100) if k not in (50, 51, 70)]
     for seq, stamp in enumerate(stamps, start=1):
         gaps.observe(seq if seq < 60 else seq + 5, stamp)
-    assert gaps.drops == 5 and gaps.stamp_gaps == 3
+    assert gaps.lost == 5 and gaps.stamp_gaps == 3
+    last = GapDetector()
+    for seq in (1, 2, 3, 7):
+        last.observe(seq, None)
+    assert last.lost == 3               # a gap before the last message counts too
     multi = GapDetector()
     for seq in (1, 5, 2, 9):
         multi.observe(seq, None, single_publisher=False)
-    assert multi.drops == 0
+    assert multi.lost is None
     aperiodic = GapDetector()
     for k in range(200):
         aperiodic.observe(None, (k * k) * MS)
     assert aperiodic.stamp_gaps == 0
     assert header_stamp_ns(serialize(joint_state(42))) == T0_NS + 42 * MS
+
+
+def test_a_second_writer_not_yet_discovered_makes_the_drops_unknown_not_thousands():
+    """Two writers of one topic (robot1's and robot2's robot_state_publisher on /tf)
+    interleave their sequence numbers before discovery reports the second: the jump to
+    the other writer's numbers is no drop, and from then on drops are unknown."""
+    gaps = GapDetector()
+    for seq in range(1, 501):                           # writer A alone
+        gaps.observe(seq, None)
+    assert gaps.lost == 0
+    for a, b in zip(range(501, 510), range(1000, 1009)):  # B (further on) interleaves
+        gaps.observe(b, None)
+        gaps.observe(a, None)
+    assert gaps.lost is None and gaps.several_writers
+    late = GapDetector()
+    for seq in (1, 2, 3, 10, 11, 5):                    # a real gap, then a second writer
+        late.observe(seq, None)
+    assert late.lost is None
 
 
 def test_writer_throughput(tmp_path):

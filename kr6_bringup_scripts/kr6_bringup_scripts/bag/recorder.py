@@ -441,7 +441,7 @@ class Recorder(Node):
         for name, stats in self.writer.stats.items():
             rec = recorded.get(name)
             topics[name] = {"type": stats.type, "count": stats.count, "bytes": stats.bytes,
-                            "drops": rec.gaps.drops if rec else 0,
+                            "drops": rec.gaps.lost if rec else 0,
                             "stamp_gaps": rec.gaps.stamp_gaps if rec else 0,
                             "late": stats.late, "take_errors": rec.take_errors if rec else 0}
         starts = [s.first_log_time for s in self.writer.stats.values() if s.count]
@@ -450,7 +450,8 @@ class Recorder(Node):
                 "start_ns": min(starts, default=0), "end_ns": max(ends, default=0),
                 "duration_s": (max(ends, default=0) - min(starts, default=0)) * 1e-9,
                 "message_count": sum(t["count"] for t in topics.values()),
-                "drops": sum(t["drops"] for t in topics.values()),
+                "drops": sum(t["drops"] or 0 for t in topics.values()),
+                "drops_uncounted": sorted(n for n, t in topics.items() if t["drops"] is None),
                 "stamp_gaps": sum(t["stamp_gaps"] for t in topics.values()),
                 "errors": self._errors, "topics": topics}
 
@@ -491,7 +492,8 @@ def format_summary(summary: dict[str, Any]) -> str:
              f" -> {', '.join(summary['files'])}; dropped {summary['drops']}"]
     width = max((len(n) for n in summary["topics"]), default=0)
     for name, t in sorted(summary["topics"].items()):
-        lines.append(f"  {name:<{width}}  {t['count']:>8} msgs  drops {t['drops']}  "
+        drops = "n/a (several writers)" if t["drops"] is None else t["drops"]
+        lines.append(f"  {name:<{width}}  {t['count']:>8} msgs  drops {drops}  "
                      f"stamp gaps {t['stamp_gaps']}  [{t['type']}]")
     return "\n".join(lines)
 

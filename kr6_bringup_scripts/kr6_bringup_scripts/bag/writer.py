@@ -68,8 +68,6 @@ class TopicStats:
     count: int = 0
     bytes: int = 0
     late: int = 0            # written after a newer message (beyond the reorder window)
-    drops: int = 0           # publication sequence numbers never received
-    stamp_gaps: int = 0      # periods missing in a header-stamped periodic stream
     first_log_time: int = 0
     last_log_time: int = 0
 
@@ -77,29 +75,49 @@ class TopicStats:
 class GapDetector:
     """Counts lost messages of one topic from publication sequence numbers and stamps.
 
-    ``drops``: gaps in the DDS publication sequence number (exact for a single
-    publisher; :meth:`observe` is told when that holds). ``stamp_gaps``: for a periodic
-    stream stamped with ``std_msgs/Header``, missing periods, where the period is the
-    median of the first :attr:`WARMUP` stamp differences (a gap is > 1.5 periods). A
-    stream whose first differences are not within +-20 % of their median (10th to 90th
-    percentile) is not periodic and gets no stamp check.
+    :attr:`lost`: gaps in the DDS publication sequence number, exact while the topic has
+    one writer. rclpy's message info carries no writer id, so the sequences of several
+    writers (``/tf`` of several namespaced robots, a restarted node) cannot be told
+    apart: from the first sign of a second writer (``single_publisher`` False, as
+    discovery says, or a sequence number that does not increase) the count is ``None``
+    (unknown), and a jump counted just before it is withdrawn (a jump only counts once
+    the next number continues upward: the interleaved sequence of a second writer not yet
+    discovered would otherwise read as thousands of drops). ``stamp_gaps``: for a
+    periodic stream stamped with ``std_msgs/Header`` and one writer, missing periods,
+    where the period is the median of the first :attr:`WARMUP` stamp differences (a gap
+    is > 1.5 periods). A stream whose first differences are not within +-20 % of their
+    median (10th to 90th percentile) is not periodic and gets no stamp check.
     """
 
     WARMUP = 20
 
     def __init__(self) -> None:
-        self.drops = 0
         self.stamp_gaps = 0
+        self.several_writers = False
+        self._drops = 0
+        self._pending = 0
         self._last_seq: int | None = None
         self._last_stamp: int | None = None
         self._diffs: list[int] = []
         self._period: int | None = None
 
+    @property
+    def lost(self) -> int | None:
+        """Sequence numbers never received; None when several writers made it unknown."""
+        return None if self.several_writers else self._drops + self._pending
+
     def observe(self, sequence: int | None, stamp_ns: int | None,
                 single_publisher: bool = True) -> None:
+        if self.several_writers:
+            return
+        if not single_publisher or (sequence and self._last_seq is not None
+                                    and sequence <= self._last_seq):
+            self.several_writers = True
+            return
         if sequence:
-            if single_publisher and self._last_seq is not None and sequence > self._last_seq + 1:
-                self.drops += sequence - self._last_seq - 1
+            if self._last_seq is not None:
+                self._drops += self._pending
+                self._pending = sequence - self._last_seq - 1
             self._last_seq = sequence
         if stamp_ns is None:
             return
