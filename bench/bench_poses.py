@@ -4,12 +4,18 @@
 The message conversions of one pose (a service request or response, ``/tf``) call
 :func:`~kr6_description.poses.pose_from_floats` and
 :func:`~kr6_description.poses.position_quaternion_floats`; everything batched goes
-through scipy. A ratio above 1 is how many times slower scipy is for one pose.
+through scipy. A ratio above 1 is how many times slower scipy is for one pose. Also
+what ``import scipy.spatial.transform`` adds to a fresh process that has numpy (time and
+resident memory, median of :data:`IMPORT_RUNS` processes): why a node that converts only
+single poses (every model's tool and fixed joints at start) never imports scipy.
 Run with ``./kr6 bench poses``.
 """
 
 from __future__ import annotations
 
+import statistics
+import subprocess
+import sys
 from typing import Callable
 
 import numpy as np
@@ -23,6 +29,24 @@ SEED = 15
 N_SINGLE = 2_000
 #: Poses of the batched context figure.
 N_BATCH = 100_000
+#: Fresh processes timed for the import cost.
+IMPORT_RUNS = 5
+_IMPORT_CODE = ("import os, time, numpy\n"
+                "page = os.sysconf('SC_PAGE_SIZE')\n"
+                "rss = lambda: int(open('/proc/self/statm').read().split()[1]) * page\n"
+                "r0, t0 = rss(), time.perf_counter()\n"
+                "import scipy.spatial.transform\n"
+                "print(time.perf_counter() - t0, (rss() - r0) / 2**20)\n")
+
+
+def import_cost() -> tuple[float, float]:
+    """(s, MB): median time and resident-memory growth of importing scipy's Rotation in
+    a fresh process (after numpy, which every node has)."""
+    runs = [subprocess.run([sys.executable, "-c", _IMPORT_CODE], check=True, timeout=120,
+                           capture_output=True, text=True).stdout.split()
+            for _ in range(IMPORT_RUNS)]
+    return (statistics.median(float(t) for t, _ in runs),
+            statistics.median(float(m) for _, m in runs))
 
 
 def _scipy_pose_from_floats(px: float, py: float, pz: float, x: float, y: float, z: float,
@@ -61,6 +85,7 @@ def run(report: Callable[[str], object] = print) -> dict[str, float]:
     R = poses.rotation_from_quaternion(np.resize(quats, (N_BATCH, 4)))
     figures["batch_quaternion_from_rotation_ns"] = 1e3 * _per_call_us(
         poses.quaternion_from_rotation, [R]) / N_BATCH
+    figures["scipy_import_s"], figures["scipy_import_mb"] = import_cost()
     for name, value in figures.items():
         report(f"{name:<40} {value:>10.3f}")
     return figures

@@ -114,20 +114,28 @@ def check_unit_quaternion(quat_xyzw: np.ndarray,
 
 def rotation_from_quaternion(quat_xyzw: np.ndarray,
                              tol: float = UNIT_QUATERNION_TOLERANCE) -> np.ndarray:
-    """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4) (scipy ``Rotation``)."""
+    """Rotation matrix (..., 3, 3) of unit xyzw quaternion(s) (..., 4): scipy ``Rotation``;
+    one quaternion by :func:`_rotation_scalar` (no scipy import in a node that only
+    converts single poses, ``bench/bench_poses.py``)."""
     quat = check_unit_quaternion(quat_xyzw, tol)
-    return scipy_rotation().from_quat(quat.reshape(-1, 4)).as_matrix().reshape(quat.shape[:-1] + (3, 3))
+    if quat.shape == (4,):
+        return np.array(_rotation_scalar(*quat.tolist()))
+    R = scipy_rotation().from_quat(quat.reshape(-1, 4)).as_matrix()
+    return R.reshape(quat.shape[:-1] + (3, 3))
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit xyzw quaternion(s) (..., 4) with ``w >= 0`` of rotation matrices (..., 3, 3).
 
-    scipy ``scipy_rotation().from_matrix`` (accurate everywhere, also at 180 degrees).
+    scipy ``Rotation.from_matrix`` (accurate everywhere, also at 180 degrees); one matrix
+    by :func:`_quaternion_scalar` (Shepperd's method, as accurate; ``bench/bench_poses.py``).
 
     >>> quaternion_from_rotation(np.diag([1.0, -1.0, -1.0]))
     array([1., 0., 0., 0.])
     """
     R = _as_array(R, (3, 3), "rotation", InvalidPoseError)
+    if R.shape == (3, 3):
+        return np.array(_quaternion_scalar(R.tolist()))
     quat = scipy_rotation().from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=False)
     quat = np.where(quat[:, 3:4] < 0.0, -quat, quat)
     return quat.reshape(R.shape[:-2] + (4,))
@@ -246,7 +254,9 @@ def rotation_z(angle: float) -> np.ndarray:
 def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (thesis eq. 3.18) of (..., 3) arrays (roll, pitch, yaw).
 
-    scipy's extrinsic ``"xyz"`` Euler angles.
+    scipy's extrinsic ``"xyz"`` Euler angles; one triple written out (the product of
+    eq. 3.18: no scipy import for the fixed joints and tools of a model,
+    ``bench/bench_poses.py``).
 
     >>> np.round(rotation_from_rpy([0.0, 0.0, np.pi / 2]), 12) + 0.0
     array([[ 0., -1.,  0.],
@@ -254,6 +264,14 @@ def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
            [ 0.,  0.,  1.]])
     """
     rpy = _as_array(rpy, (3,), "rpy", InvalidPoseError)
+    if rpy.shape == (3,):
+        roll, pitch, yaw = rpy.tolist()
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                         [-sp, cp * sr, cp * cr]])
     R = scipy_rotation().from_euler("xyz", rpy.reshape(-1, 3)).as_matrix()
     return R.reshape(rpy.shape[:-1] + (3, 3))
 

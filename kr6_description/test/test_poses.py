@@ -176,3 +176,24 @@ def test_single_pose_float_paths_equal_scipy():
         if quat[3] == 0.0:      # half turn: either sign of the axis is the same rotation
             quat *= np.sign(quat @ q_scipy[k])
         np.testing.assert_allclose(quat, q_scipy[k], rtol=0, atol=1e-15)
+
+
+def test_one_rotation_takes_the_float_path_and_agrees_with_the_batched_one():
+    """One quaternion, matrix or rpy triple is converted without scipy; the result equals
+    the batched (scipy) conversion of the same values, also at half turns."""
+    rng = np.random.default_rng(SEED)
+    quat = rng.normal(size=(200, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    quat[:4] = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0]]
+    R = poses.rotation_from_quaternion(quat)
+    rpy = rng.uniform(-math.pi, math.pi, size=(200, 3))
+    R_rpy = poses.rotation_from_rpy(rpy)
+    q_batch = poses.quaternion_from_rotation(R)
+    for k in range(len(quat)):
+        np.testing.assert_allclose(poses.rotation_from_quaternion(quat[k]), R[k],
+                                   rtol=0, atol=ROUND_TRIP_TOL)
+        np.testing.assert_allclose(poses.quaternion_from_rotation(R[k]), q_batch[k],
+                                   rtol=0, atol=ROUND_TRIP_TOL)
+        np.testing.assert_allclose(poses.rotation_from_rpy(rpy[k]), R_rpy[k],
+                                   rtol=0, atol=ROUND_TRIP_TOL)

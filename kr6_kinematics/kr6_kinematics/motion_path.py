@@ -9,7 +9,7 @@ tool0 T in base_link B. Position and orientation share the normalised parameter
 * orientation: quaternion slerp from start to end, written with rotation matrices as
   ``R_BT(sigma) = R0 Exp(sigma theta k)`` where ``theta k`` is the rotation vector of
   ``R0^T R1`` with ``theta`` in [0, pi] (the shorter way round); ``Exp`` and the rotation
-  vector are scipy ``scipy_rotation().from_rotvec`` / ``as_rotvec``.
+  vector are scipy ``Rotation.from_rotvec`` / ``as_rotvec``.
 
 ``length = max(arc length, rho * theta)``: ``s`` is the arc length of tool0 unless the
 reorientation dominates; then (and for a pure reorientation) it is the *equivalent

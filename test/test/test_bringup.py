@@ -41,6 +41,12 @@ def _wait_gone(pids: list[int], timeout_s: float) -> list[int]:
     return [p for p in pids if pid_alive(p)]
 
 
+def _maps_scipy_spatial(pid: int) -> bool:
+    """Whether the process has scipy.spatial's extension modules mapped (it imported it)."""
+    with open(f"/proc/{pid}/maps", encoding="utf-8") as maps:
+        return any("scipy/spatial" in line for line in maps)
+
+
 def _down_and_gone(runs_dir, env: dict, pids: list[int]) -> None:
     """``down`` succeeds and every node of the stack has exited (bounded)."""
     down = _bringup(runs_dir, "down", env=env, timeout=DOWN_TIMEOUT_S)
@@ -74,6 +80,8 @@ def test_up_status_kill_down_leaves_nothing_behind(tmp_path):
             assert all(n["ready_s"] is not None for n in state["nodes"])
             for name in names:
                 assert name in up.stdout
+            assert not [n["name"] for n in state["nodes"] if _maps_scipy_spatial(n["pid"])], \
+                "a node loaded scipy.spatial at start (0.23 s and 35 MB each)"
             status = _bringup(runs, "status", env=env, timeout=30)
             assert status.returncode == 0, status.stdout + status.stderr
 
