@@ -32,9 +32,11 @@ def test_a_node_does_not_import_scipy_spatial_at_start(module):
 
 
 def test_scipy_rotation_is_loaded_at_first_use():
+    """One triple takes the float path; a batch loads scipy, once."""
     code = ("import sys; from kr6_description import poses; "
-            "assert 'scipy.spatial' not in sys.modules; "
             "R = poses.rotation_from_rpy([0.1, 0.2, 0.3]); "
-            "assert 'scipy.spatial' in sys.modules; "
+            "assert 'scipy.spatial' not in sys.modules, 'one triple imported scipy'; "
+            "R = poses.rotation_from_rpy([[0.1, 0.2, 0.3], [0.0, 0.1, 0.2]]); "
+            "assert 'scipy.spatial' in sys.modules, 'a batch did not import scipy'; "
             "assert poses.scipy_rotation() is poses.scipy_rotation()")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=IMPORT_TIMEOUT_S)
