@@ -58,9 +58,10 @@ _SMALL_ARRAY = 64
 @functools.cache
 def scipy_rotation():
     """scipy's ``Rotation`` class, imported at first use: ``import scipy.spatial`` takes
-    0.23 s and 35 MB of resident memory in every process (``python -X importtime``;
-    ``./kr6 bench bringup`` and ``./kr6 bench memory`` showed it in every node), while
-    most nodes only ever take the hand-written single-pose paths below."""
+    0.25 s and 35 MB of resident memory in a process (``./kr6 bench poses``; the A/B of
+    ``./kr6 bench bringup`` and ``memory`` showed it in every node), while most nodes
+    only ever take the hand-written single-pose paths below (motion_server, which needs
+    it for LIN and CIRC, loads it at its start)."""
     from scipy.spatial.transform import Rotation
     return Rotation
 

@@ -59,6 +59,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_description.poses import scipy_rotation
 from kr6_description.ros.node_main import node_sleep, run_node, steady_clock
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
@@ -205,6 +206,7 @@ class MotionServer(Node):
                 read_only=True, floating_point_range=[
                     FloatingPointRange(from_value=0.001, to_value=10.0)])).value
         self._kin = Kinematics(tool=tool or None)
+        scipy_rotation()  # LIN/CIRC orientations: loaded now, not in the first plan
         self._base_frame = declare_frame_prefix(self) + self._kin.model.base_frame
         self._planner = MotionPlanner(self._kin, dt=1.0 / rate)
         self._planners = {self._kin.tool.name: self._planner}

@@ -80,8 +80,10 @@ def test_up_status_kill_down_leaves_nothing_behind(tmp_path):
             assert all(n["ready_s"] is not None for n in state["nodes"])
             for name in names:
                 assert name in up.stdout
-            assert not [n["name"] for n in state["nodes"] if _maps_scipy_spatial(n["pid"])], \
-                "a node loaded scipy.spatial at start (0.23 s and 35 MB each)"
+            with_scipy = [n["name"] for n in state["nodes"] if _maps_scipy_spatial(n["pid"])]
+            assert with_scipy == ["motion_server"], \
+                f"{with_scipy}: only motion_server (LIN/CIRC) loads scipy.spatial at start " \
+                f"(0.25 s and 35 MB each)"
             status = _bringup(runs, "status", env=env, timeout=30)
             assert status.returncode == 0, status.stdout + status.stderr
 
