@@ -205,7 +205,8 @@ def _has_endpoints(node: Node, name: str, namespace: str) -> bool:
 
 
 def discover_topics(s: ClientSession, timeout_s: float,
-                    settle_s: float = DISCOVERY_SETTLE_S) -> dict[str, list[str]] | None:
+                    settle_s: float = DISCOVERY_SETTLE_S,
+                    wanted: str | None = None) -> dict[str, list[str]] | None:
     """Topic name -> types once discovery has settled; None if no other node is seen
     within ``timeout_s``.
 
@@ -213,7 +214,9 @@ def discover_topics(s: ClientSession, timeout_s: float,
     at least), and neither the node list nor the topic list has changed for
     ``settle_s`` (discovery of a running stack takes 0.1-2 s), or for as long as the
     lists kept changing after the first node was seen, if longer (a loaded host
-    announces endpoints over seconds); bounded by ``timeout_s``.
+    announces endpoints over seconds); with ``wanted``, not before that topic is seen
+    either (a starved node announces its publishers after its /rosout); bounded by
+    ``timeout_s``.
     """
     own = (s.node.get_name(), s.node.get_namespace())
     deadline = time.monotonic() + timeout_s
@@ -230,7 +233,8 @@ def discover_topics(s: ClientSession, timeout_s: float,
         if (others, topics) != seen:
             seen, changed = (others, topics), now
         complete = bool(others) and all(_has_endpoints(s.node, name, ns)
-                                        for name, ns in others)
+                                        for name, ns in others) and (
+            wanted is None or any(t == wanted for t, _ in topics))
         if complete and now - changed >= max(settle_s, changed - first_seen):
             return {t: list(types) for t, types in topics}
         if now >= deadline:
@@ -239,7 +243,8 @@ def discover_topics(s: ClientSession, timeout_s: float,
 
 
 def cmd_topics(s: ClientSession, args: argparse.Namespace) -> int:
-    topics = discover_topics(s, args.timeout)
+    wanted = None if args.action == "list" else names.resolve(args.topic, args.namespace)
+    topics = discover_topics(s, args.timeout, wanted=wanted)
     if topics is None:
         print(f"kr6: no other node seen within {args.timeout:.1f} s (is the stack up? "
               f"./kr6 up)", file=sys.stderr)
@@ -250,7 +255,7 @@ def cmd_topics(s: ClientSession, args: argparse.Namespace) -> int:
             if topic.startswith(inside) or topic in (names.TF, names.TF_STATIC, names.CLOCK):
                 print(f"{topic:<32} {', '.join(types)}")
         return EXIT_OK
-    topic = names.resolve(args.topic, args.namespace)
+    topic = wanted
     if topic not in topics:
         print(f"unknown topic {topic} (not seen within {args.timeout:.1f} s)",
               file=sys.stderr)
