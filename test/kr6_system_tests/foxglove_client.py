@@ -26,6 +26,8 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+#: Start of the status text foxglove-sdk answers a subscription of an unknown channel with.
+UNKNOWN_CHANNEL = "Unknown channel ID: "
 OP_MESSAGE_DATA = 1
 OP_SERVICE_CALL_REQUEST = 2
 OP_SERVICE_CALL_RESPONSE = 3
@@ -132,6 +134,7 @@ class FoxgloveClient:
             self.services = {n: s for n, s in self.services.items() if s["id"] not in gone}
         elif op == "status":
             self.statuses.append(message)
+            self._subscribe_again_if_refused(message.get("message", ""))
         elif op == "parameterValues":
             for parameter in message["parameters"]:
                 self.parameters[parameter["name"]] = parameter.get("value")
@@ -171,6 +174,23 @@ class FoxgloveClient:
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": sub_id, "channelId": self.channels[topic]["id"]}]}))
         return sub_id
+
+    def _subscribe_again_if_refused(self, text: str) -> None:
+        """Send a refused subscription again. foxglove-sdk sends a channel's
+        advertisement before it enters the client's channel map (``connected_client.rs``
+        ``advertise_channels``: ``send_control_msg``, then ``channels.insert``), so a
+        subscription answering the advertisement at once can come back as
+        ``Unknown channel ID: N`` although the channel exists (seen under a CPU hog)."""
+        if not text.startswith(UNKNOWN_CHANNEL):
+            return
+        try:
+            channel_id = int(text[len(UNKNOWN_CHANNEL):])
+        except ValueError:
+            return
+        for sub_id, topic in self._subscriptions.items():
+            if self.channels.get(topic, {}).get("id") == channel_id:
+                self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": sub_id, "channelId": channel_id}]}))
 
     def unsubscribe(self, sub_id: int) -> None:
         self.ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [sub_id]}))
