@@ -10,7 +10,9 @@ the client. All integers little endian. Every wait is bounded.
 
 A client that stops calling :meth:`poll` stops reading: websockets' receive queue fills
 (``max_queue`` frames), then the TCP window, then the server's queue for this client —
-what a slow viewer does.
+what a slow viewer does. The client sends no keepalive pings: websockets' own ping
+timeout (20 s) would close a client that does not read (it cannot see the pong behind
+its full queue; a stress run saw that), which is the client's doing, not the bridge's.
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ class FoxgloveClient:
         while True:
             try:
                 ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout_s, legacy=True,
-                             max_size=None, max_queue=max_queue)
+                             max_size=None, max_queue=max_queue, ping_interval=None)
                 break
             except (OSError, TimeoutError):
                 if time.monotonic() > deadline:
