@@ -517,7 +517,10 @@ class MotionServer(Node):
     def _release_dropped_goals(self) -> None:
         """Timer: once the action server has dropped every ended goal (its request, a
         5,000-segment program is 7 MB of Python objects, is freed then), give the freed
-        memory back to the system (``bench/bench_memory.py``)."""
+        memory back to the system (``bench/bench_memory.py``); never while a motion
+        streams (gc and malloc_trim take tens of ms: a window would be late)."""
+        if self._active is not None:
+            return
         self._ended_goals = [ref for ref in self._ended_goals if ref() is not None]
         if self._ended_goals and time.monotonic() < self._ended_deadline:
             return
