@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
 from dataclasses import dataclass
 from typing import Callable
 
@@ -66,7 +65,7 @@ from kr6_description.ros import names, qos
 from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
                                              path_msg, time_to_seconds, trajectory_cdr)
-from kr6_description.ros.memory import release_free_memory
+from kr6_description.ros.memory import IdleRelease
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
 from kr6_kinematics.collision import SelfCollisionChecker
@@ -103,9 +102,10 @@ MAX_PATH_POSES = 2_000
 #: An ended goal's request and result are kept this long for late result requests
 #: (rclpy's default of 900 s keeps a 5,000-segment request, 7 MB, for 15 minutes).
 RESULT_TIMEOUT_S = 10.0
-#: An ended goal is checked this often (wall s) for having been dropped by the action
-#: server (about RESULT_TIMEOUT_S after its end); its memory is given back then, or after
-#: DROPPED_WAIT_S at the latest.
+#: A pending memory release (``kr6_description.ros.memory.IdleRelease``) is polled this
+#: often (wall s): an ended goal is dropped by the action server about RESULT_TIMEOUT_S
+#: after its end, its memory given back then (DROPPED_WAIT_S at the latest), and nothing
+#: is released while a motion streams.
 DROPPED_POLL_S = 1.0
 DROPPED_WAIT_S = RESULT_TIMEOUT_S + 30.0
 #: A measured start state up to this far outside a joint limit (rad, the end stops'
@@ -237,11 +237,10 @@ class MotionServer(Node):
                                     result_timeout=RESULT_TIMEOUT_S)
         self._timer = self.create_timer(self._period, self._stream)
         self._timer.cancel()
-        self._ended_goals: list[weakref.ref] = []
-        self._ended_deadline = 0.0
-        self._dropped_timer = self.create_timer(DROPPED_POLL_S, self._release_dropped_goals,
-                                                clock=steady_clock())
-        self._dropped_timer.cancel()
+        self._memory = IdleRelease(DROPPED_WAIT_S)
+        self._memory_timer = self.create_timer(DROPPED_POLL_S, self._poll_memory,
+                                               clock=steady_clock())
+        self._memory_timer.cancel()
         self.get_logger().info(
             f"windows of {(self._period + self._lead) * 1e3:.0f} ms every "
             f"{self._period * 1e3:.0f} ms to {names.JTC_JOINT_TRAJECTORY}, tool "
@@ -352,7 +351,7 @@ class MotionServer(Node):
         if active.stream.done(self._now()):
             self._active = None
             if active.deviation is None:
-                release_free_memory()
+                self._release_memory()
 
     def _publish_plan(self, active: Active) -> None:
         """The planned trajectory on /kr6/planned_trajectory, its tool0 path on
@@ -480,9 +479,7 @@ class MotionServer(Node):
         try:
             return await self._run_goal(goal_handle)
         finally:
-            self._ended_goals.append(weakref.ref(goal_handle))
-            self._ended_deadline = time.monotonic() + DROPPED_WAIT_S
-            self._dropped_timer.reset()
+            self._release_memory(after=goal_handle)
 
     async def _run_goal(self, goal_handle) -> ExecuteMotion.Result:
         result = ExecuteMotion.Result()
@@ -512,21 +509,26 @@ class MotionServer(Node):
             return await self._follow(goal_handle, active, result)
         finally:
             del active
-            release_free_memory()
+            self._release_memory()
 
-    def _release_dropped_goals(self) -> None:
-        """Timer: once the action server has dropped every ended goal (its request, a
-        5,000-segment program is 7 MB of Python objects, is freed then), give the freed
-        memory back to the system (``bench/bench_memory.py``); never while a motion
-        streams (gc and malloc_trim take tens of ms: a window would be late)."""
-        if self._active is not None:
-            return
-        self._ended_goals = [ref for ref in self._ended_goals if ref() is not None]
-        if self._ended_goals and time.monotonic() < self._ended_deadline:
-            return
-        self._ended_goals.clear()
-        self._dropped_timer.cancel()
-        release_free_memory()
+    def _release_memory(self, after: object | None = None) -> None:
+        """Give freed memory back to the system (``bench/bench_memory.py``): now, or
+        once ``after`` (an ended goal: its request, a 5,000-segment program is 7 MB of
+        Python objects, is freed when the action server drops it) is gone; never while a
+        motion streams (a window would be late), then when it has ended."""
+        if after is None:
+            self._memory.soon()
+        else:
+            self._memory.after(after)
+        self._poll_memory()
+
+    def _poll_memory(self) -> None:
+        """Timer (steady, DROPPED_POLL_S) while a release is pending."""
+        self._memory.poll(busy=self._active is not None)
+        if not self._memory.pending:
+            self._memory_timer.cancel()
+        elif self._memory_timer.is_canceled():
+            self._memory_timer.reset()
 
     async def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
         started = active.t0

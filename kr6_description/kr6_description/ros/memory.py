@@ -15,6 +15,9 @@ import ctypes.util
 import functools
 import gc
 import os
+import time
+import weakref
+from typing import Callable
 
 PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
 
@@ -56,3 +59,58 @@ def release_free_memory() -> bool:
     gc.collect()
     trim = _malloc_trim()
     return bool(trim(0)) if trim is not None else False
+
+
+class IdleRelease:
+    """When to give freed memory back: soon after it died, never while the node is busy.
+
+    :func:`release_free_memory` takes tens of ms on a large heap (gc and
+    ``malloc_trim``): run mid-motion it made a streamed window late (a clean-clone CI
+    failure, 10 mm off the path). ``soon()`` asks for a release (a plan died now);
+    ``after(obj)`` for one once ``obj`` is gone, which another library frees later (an
+    ended action goal, its request, is dropped by rclpy ``result_timeout`` after its end),
+    waiting at most ``wait_s`` (monotonic s). ``poll(busy)`` releases what is due, only
+    when ``busy`` is False.
+    """
+
+    def __init__(self, wait_s: float,
+                 release: Callable[[], object] = release_free_memory,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._wait_s = wait_s
+        self._release = release
+        self._clock = clock
+        self._soon = False
+        self._refs: list[weakref.ref] = []
+        self._deadline = 0.0
+
+    @property
+    def pending(self) -> bool:
+        """A release is still to come."""
+        return self._soon or bool(self._refs)
+
+    def soon(self) -> None:
+        """Release at the next poll while not busy."""
+        self._soon = True
+
+    def after(self, obj: object) -> None:
+        """Release once ``obj`` has been freed (or ``wait_s`` from now at the latest)."""
+        self._refs.append(weakref.ref(obj))
+        self._deadline = self._clock() + self._wait_s
+
+    def poll(self, busy: bool) -> bool:
+        """Release now if one is due and not ``busy``; True if it released."""
+        if busy:
+            return False
+        due = self._soon
+        if self._refs:
+            alive = [ref for ref in self._refs if ref() is not None]
+            if alive and self._clock() < self._deadline:
+                self._refs = alive
+            else:
+                self._refs = []
+                due = True
+        if not due:
+            return False
+        self._soon = False
+        self._release()
+        return True
