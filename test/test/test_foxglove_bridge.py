@@ -296,19 +296,27 @@ def got_last(client: FoxgloveClient, bulk: Bulk) -> bool:
     return bool(received) and bulk_number(received[-1].payload) == bulk.sent - 1
 
 
+def newest_bulk(client: FoxgloveClient) -> int:
+    """The number of the newest /bulk the client received (-1: none)."""
+    received = client.received.get(BULK_TOPIC)
+    return bulk_number(received[-1].payload) if received else -1
+
+
 def until_received(ros: RosTestSession, bulk: Bulk, clients: list[FoxgloveClient],
-                   bridge_log: Callable[[], str]) -> None:
+                   bridge_log: Callable[[], str], since: int = 0,
+                   timeout_s: float = RECEIVE_TIMEOUT_S) -> None:
     """Once the bridge's /bulk subscription is matched, publish /bulk until every client
-    got one (bounded waits)."""
+    got one numbered ``since`` or later (bounded waits)."""
     assert ros.spin_until(lambda: bulk.publisher.get_subscription_count() > 0,
                           START_TIMEOUT_S), f"the bridge did not subscribe /bulk\n{bridge_log()}"
-    deadline = time.monotonic() + RECEIVE_TIMEOUT_S
-    while not all(BULK_TOPIC in c.received for c in clients):
-        assert time.monotonic() < deadline, f"/bulk not through the bridge within " \
-            f"{RECEIVE_TIMEOUT_S} s of matching: sent {bulk.sent}\n{bridge_log()}"
+    deadline = time.monotonic() + timeout_s
+    while not all(newest_bulk(c) >= since for c in clients):
+        assert time.monotonic() < deadline, f"/bulk {since}.. not through the bridge " \
+            f"within {timeout_s} s: sent {bulk.sent}, newest received " \
+            f"{[newest_bulk(c) for c in clients]}\n{bridge_log()}"
         bulk.publish()
         for client in clients:
-            client.poll_until(lambda: BULK_TOPIC in client.received, BULK_PERIOD_S)
+            client.poll_until(lambda: newest_bulk(client) >= since, BULK_PERIOD_S)
 
 
 def stall(ros: RosTestSession, bulk: Bulk, readers: list[FoxgloveClient],
@@ -384,11 +392,15 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     assert len(published) >= MIN_MESSAGES, "the publisher hardly sent: nothing was judged"
     assert contiguous(stamps), "the fast client missed a message"
     assert len(window) >= (1 - RATE_TOL) * len(published), (len(window), len(published))
-    assert slow.poll_until(lambda: got_last(slow, bulk), DRAIN_TIMEOUT_S), \
-        "the slow client is no longer served"
-    lost = bulk.sent - first_bulk - sum(n >= first_bulk for n in bulk_numbers(slow))
+    # Still served: a /bulk sent from now reaches it (while it works off its backlog,
+    # /joint_states keep filling its queue, which may drop even the stall's last /bulk).
+    stalled = bulk.sent
+    until_received(ros, bulk, [slow], lambda: bridge.proc.tail(40), since=stalled,
+                   timeout_s=DRAIN_TIMEOUT_S)
+    received = set(bulk_numbers(slow))
+    lost = sum(n not in received for n in range(first_bulk, stalled))
     print(f"fast client: {len(window)} of the {len(published)} /joint_states published "
-          f"in {SLOW_S} s; the slow client lost {lost} of {bulk.sent - first_bulk}")
+          f"in {SLOW_S} s; the slow client lost {lost} of {stalled - first_bulk}")
     assert lost > 0, "the slow client lost nothing: its queue never filled"
 
 
