@@ -374,10 +374,15 @@ def test_a_slow_client_does_not_reduce_the_rate_another_receives(ros, bridge):
     slow.wait_for_channels([JOINT_STATES, BULK_TOPIC], START_TIMEOUT_S)
     slow.subscribe(JOINT_STATES)
     slow.subscribe(BULK_TOPIC)
-    # the bridge subscribes on ROS when a client does: wait until that reader is seen
-    assert ros.spin_until(lambda: ros.node.count_subscribers(JOINT_STATES) >= 2,
-                          START_TIMEOUT_S), f"the bridge did not subscribe " \
-        f"{JOINT_STATES}\n{bridge.proc.tail(40)}"
+    # the bridge subscribes on ROS when a client does: wait until that reader is seen,
+    # reading both clients meanwhile (a subscription refused with "Unknown channel ID"
+    # is sent again only when the client reads that status)
+    def bridge_reader_seen() -> bool:
+        for client in (fast, slow):
+            client.poll(0.0)
+        return ros.node.count_subscribers(JOINT_STATES) >= 2
+    assert ros.spin_until(bridge_reader_seen, START_TIMEOUT_S), f"the bridge did not " \
+        f"subscribe {JOINT_STATES}\n{bridge.proc.tail(40)}"
     assert fast.poll_until(lambda: JOINT_STATES in fast.received, RECEIVE_TIMEOUT_S), \
         bridge.proc.tail(40)
     until_received(ros, bulk, [slow], lambda: bridge.proc.tail(40))

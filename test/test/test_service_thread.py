@@ -9,6 +9,7 @@ import time
 
 import rclpy
 from rcl_interfaces.srv import GetParameters
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from kr6_description.ros.client import call_service
@@ -16,6 +17,12 @@ from kr6_description.ros.service_thread import WAIT_SLICE_S, ServiceThread
 
 THREAD_NAME = "test_services"
 CALL_TIMEOUT_S = 5.0
+#: The flooded caller: its subscription's callback takes this long (s) per message, the
+#: flood comes faster, so data always waits; calls made under it, and their bound (s).
+FLOOD_CALLBACK_S = 0.002
+FLOOD_CALLS = 5
+FLOOD_CALL_TIMEOUT_S = 20.0
+FLOOD_START_TIMEOUT_S = 10.0
 
 
 def test_services_answer_from_their_thread_and_survive_a_raising_callback(ros):
@@ -74,4 +81,43 @@ def test_services_answer_from_their_thread_and_survive_a_raising_callback(ros):
     finally:
         services.stop()
         ros.executor.remove_node(server)
+        server.destroy_node()
+
+
+def test_a_call_is_answered_while_the_callers_subscription_always_has_data(ros):
+    """call_service takes its answer although a subscription of the caller's node has
+    data waiting at every wait (rclpy runs the first ready entity when spin_once's
+    arguments change, subscriptions before clients: before the fix the answer was never
+    taken, and a namespaced cell under a CPU hog got no answer in 60 s)."""
+    server = rclpy.create_node("flood_server", context=ros.context)
+    services = ServiceThread(server, THREAD_NAME)
+    services.create_service(Trigger, "/kr6_test/flood_trigger",
+                            lambda _q, res: Trigger.Response(success=True))
+    services.start()
+    publisher = server.create_publisher(String, "/kr6_test/flood", 10)
+    received: list[int] = []
+
+    def slow_callback(_msg: String) -> None:
+        received.append(1)
+        time.sleep(FLOOD_CALLBACK_S)
+    ros.node.create_subscription(String, "/kr6_test/flood", slow_callback, 10)
+    stop = threading.Event()
+
+    def flood() -> None:
+        while not stop.is_set():
+            publisher.publish(String(data="x"))
+            time.sleep(FLOOD_CALLBACK_S / 10)
+    flooder = threading.Thread(target=flood, daemon=True)
+    flooder.start()
+    try:
+        assert ros.spin_until(lambda: len(received) > 10, FLOOD_START_TIMEOUT_S), \
+            "the flood did not arrive"
+        trigger = ros.node.create_client(Trigger, "/kr6_test/flood_trigger")
+        for _ in range(FLOOD_CALLS):
+            assert call_service(ros.executor, trigger, Trigger.Request(),
+                                FLOOD_CALL_TIMEOUT_S).success
+    finally:
+        stop.set()
+        flooder.join(timeout=CALL_TIMEOUT_S)
+        services.stop()
         server.destroy_node()

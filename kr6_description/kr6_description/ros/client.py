@@ -25,13 +25,20 @@ class ServiceTimeoutError(TimeoutError):
 
 def spin_until(executor: Executor, predicate: Callable[[], bool], timeout_s: float,
                step_s: float = 0.01) -> bool:
-    """Spin ``executor`` until ``predicate()`` holds or ``timeout_s`` passes."""
+    """Spin ``executor`` until ``predicate()`` holds or ``timeout_s`` passes.
+
+    Every ``spin_once`` gets the same timeout ``step_s`` (the bound may be passed by up
+    to one step): rclpy 7.1.6 keeps the handlers of one wait for the next ``spin_once``
+    only if its arguments are unchanged, and otherwise waits anew and runs the first
+    ready entity, subscriptions before clients -- with a shrinking timeout, a node whose
+    subscriptions always had data waiting never took a service's answer (a namespaced
+    cell under a CPU hog: no answer in 60 s while another process got one at once).
+    """
     deadline = time.monotonic() + timeout_s
     while not predicate():
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
+        if time.monotonic() >= deadline:
             return False
-        executor.spin_once(timeout_sec=min(step_s, remaining))
+        executor.spin_once(timeout_sec=step_s)
     return True
 
 
@@ -114,7 +121,7 @@ def call_service(executor: Executor, client: Client, request: Any, timeout_s: fl
         sent += 1
         remaining = deadline - time.monotonic()
         slot = remaining if sent == attempts else min(share, remaining)
-        if spin_until(executor, future.done, slot, step_s=max(slot, 0.0)):
+        if spin_until(executor, future.done, slot):
             return future.result()
         client.remove_pending_request(future)
         if time.monotonic() >= deadline:
