@@ -33,11 +33,6 @@ from kr6_system_tests.harness import ros_test_session
 
 START_TIMEOUT_S = 60.0
 CALL_TIMEOUT_S = 10.0
-#: A client's first call is sent again this often within START_TIMEOUT_S: until the
-#: server has discovered the client's response reader its answers are dropped (rclpy's
-#: ``service_is_ready`` sees only the client's side of the match), and on a loaded host
-#: that took over 10 s once (a stress run: three requests in 10 s, no answer).
-FIRST_CALL_ATTEMPT_S = 5.0
 BRIDGE_CALL_ATTEMPTS = 3
 SETTLE_TIMEOUT_S = 15.0
 SETTLE_POSITION_TOL_M = 0.5e-3
@@ -161,7 +156,6 @@ class Cell:
                 PoseStamped, names.resolve(names.GOAL_POSE, ns), qos.COMMAND)
         self.static: dict[str, tuple[str, np.ndarray]] = {}
         self.tf: dict[str, tuple[str, np.ndarray]] = {}
-        self.clients = {}
         ros.node.create_subscription(TFMessage, names.TF_STATIC, self._on_static,
                                      qos.TF_STATIC)
         ros.node.create_subscription(TFMessage, names.TF, self._on_tf, qos.TF)
@@ -192,18 +186,12 @@ class Cell:
         return np.array(self.states[ns][-1].position)
 
     def call(self, srv_type, name: str, ns: str, request):
-        """One client per service, kept: its first answer (within START_TIMEOUT_S, sent
-        every FIRST_CALL_ATTEMPT_S) shows both sides matched; later calls have
-        CALL_TIMEOUT_S."""
-        key = (srv_type, names.resolve(name, ns))
-        client = self.clients.get(key)
-        if client is not None:
+        client = self.ros.node.create_client(srv_type, names.resolve(name, ns),
+                                             qos_profile=qos.SERVICES)
+        try:
             return call_service(self.ros.executor, client, request, CALL_TIMEOUT_S)
-        client = self.ros.node.create_client(srv_type, key[1], qos_profile=qos.SERVICES)
-        answer = call_service(self.ros.executor, client, request, START_TIMEOUT_S,
-                              round(START_TIMEOUT_S / FIRST_CALL_ATTEMPT_S))
-        self.clients[key] = client
-        return answer
+        finally:
+            self.ros.node.destroy_client(client)
 
 
 @pytest.fixture(scope="module")
