@@ -238,16 +238,20 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(tmp_path):
     assert os.path.exists(bag_tools.default_recovered_path(bag))
 
 
-def test_best_effort_recording_is_complete_and_keeps_the_latched_topic(tmp_path):
+def test_best_effort_recording_counts_every_loss_and_keeps_the_latched_topic(tmp_path):
+    """``--best-effort``: nothing is sent again, so a loaded host may lose samples (a
+    stress run with a CPU hog: 31); every one lost is counted in the summary's drops, the
+    rest is in order, and the latched topic stays reliable."""
     run = _record(tmp_path, ["--best-effort"])
     assert run["rc"] == 0, run["log"]
     summary = json.loads(summary_path(run["bag"]).read_text())
     messages = _read_all(run["bag"])
     for topic in ("/joint_states", "/kr6/joint_setpoint"):
-        assert summary["topics"][topic]["drops"] == 0
         sent = run["report"][topic]
         index = [(_stamp_ns(m) - sent["t0_ns"]) // sent["period_ns"] for _t, m in messages[topic]]
-        assert index == list(range(index[0], index[0] + len(index))), f"{topic}: missing"
+        assert index == sorted(set(index)), f"{topic}: duplicated or out of order"
+        missing = index[-1] - index[0] + 1 - len(index)
+        assert summary["topics"][topic]["drops"] == missing, f"{topic}: {missing} missing"
         assert len(index) >= 0.8 * RECORD_S * 1e9 / sent["period_ns"]
     (description,) = messages["/robot_description"]      # latched: still reliable
     assert description[1].data == "<robot name='kr6_2'/>"
