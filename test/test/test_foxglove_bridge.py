@@ -291,15 +291,14 @@ def bulk_numbers(client: FoxgloveClient) -> list[int]:
     return [bulk_number(r.payload) for r in client.received.get(BULK_TOPIC, [])]
 
 
-def got_last(client: FoxgloveClient, bulk: Bulk) -> bool:
-    received = client.received.get(BULK_TOPIC)
-    return bool(received) and bulk_number(received[-1].payload) == bulk.sent - 1
-
-
 def newest_bulk(client: FoxgloveClient) -> int:
     """The number of the newest /bulk the client received (-1: none)."""
     received = client.received.get(BULK_TOPIC)
     return bulk_number(received[-1].payload) if received else -1
+
+
+def got_last(client: FoxgloveClient, bulk: Bulk) -> bool:
+    return newest_bulk(client) == bulk.sent - 1
 
 
 def until_received(ros: RosTestSession, bulk: Bulk, clients: list[FoxgloveClient],
