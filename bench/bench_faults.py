@@ -29,17 +29,16 @@ from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
 
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import ServiceTimeoutError, call_service
-from kr6_description.ros.conversions import duration_to_seconds
 from kr6_interfaces.msg import ErrorCodes
 from kr6_interfaces.srv import GetPositionFK
 from kr6_system_tests.faults import (GOAL_POSITION_TOL_M, goal_pose_readers, kill,
                                      kill_motion_server_mid_motion, kill_recorder_and_recover,
                                      ptp, result_of, send_goal, serve_after_restart,
-                                     start_and_wait, subscribe_joint_states)
+                                     start_and_wait, subscribe_joint_states,
+                                     subscribe_windows)
 from kr6_system_tests.harness import ros_test_session
 from ros_bench import verdict
 
@@ -93,11 +92,7 @@ def bench_motion_server(kills: int) -> None:
     with ros_test_session(Path(tempfile.mkdtemp(prefix="kr6-bench-faults-")),
                           "kr6_bench_faults") as ros:
         log = subscribe_joint_states(ros)
-        windows: list[tuple[int, int]] = []     # (DDS source time, end stamp) ns
-        ros.node.create_subscription(
-            JointTrajectory, names.JTC_JOINT_TRAJECTORY,
-            lambda m, info: windows.append((info["source_timestamp"], _end_ns(m))),
-            qos.COMMAND)
+        windows = subscribe_windows(ros)
         procs = start_and_wait(ros, ("sim_robot", "motion_server"), log)
         server = procs["motion_server"]
         match = re.search(r"windows of (\d+) ms every (\d+) ms", server.tail(40))
@@ -107,8 +102,7 @@ def bench_motion_server(kills: int) -> None:
         q0 = np.array(log.q[-1])
         for k, delay in enumerate(delays):
             stop = kill_motion_server_mid_motion(ros, log, server, q0 + SWEEP, float(delay))
-            sent = [end for source, end in windows if source < stop.kill_ns]
-            end_s = (sent[-1] - stop.kill_ns) * 1e-9 if sent else float("nan")
+            end_s = windows.end_after_s(stop.kill_ns)
             rest.append(stop.rest_after_s)
             to_window_end.append(end_s)
             window_end_to_rest.append(stop.rest_after_s - end_s)
@@ -124,7 +118,7 @@ def bench_motion_server(kills: int) -> None:
             home = result_of(ros, handle)
             if home.error_code.val != ErrorCodes.SUCCESS:
                 raise SystemExit(f"restarted motion_server: {home.message}")
-            windows.clear()
+            windows.windows.clear()
         served = serve_after_restart(ros, log, server, stale, q0 + SWEEP, GOAL_POSE_STEP_M)
     print(f"motion_server SIGKILL -> at rest: {stats(rest)} (target <= {REST_TARGET_S} s) "
           f"{verdict(max(rest) <= REST_TARGET_S)}")
@@ -135,12 +129,6 @@ def bench_motion_server(kills: int) -> None:
     print(f"restarted motion_server: first goal accepted {stats(first_answer)} after its "
           f"start; ExecuteMotion '{served.result.message[:60]}', goal pose reached within "
           f"{served.goal_pose_error_m * 1e3:.3f} mm {verdict(ok)}")
-
-
-def _end_ns(msg: JointTrajectory) -> int:
-    """End of a window on the stamps' clock (ns): header stamp + last time_from_start."""
-    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-    return stamp + int(duration_to_seconds(msg.points[-1].time_from_start) * 1e9)
 
 
 def bench_kinematics_server() -> None:

@@ -77,6 +77,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -615,10 +617,16 @@ class SimRobot(Node):
         self._pacing = Pacing(timing.started_wall, timing.steps, self._pacing.step_wall)
         with self._lock:
             self._ros_t0 = self._ros_time_origin()
-        if self._clock_mode == "fast":
-            self._run_fast()
-        else:
-            self._run_realtime()
+        try:
+            if self._clock_mode == "fast":
+                self._run_fast()
+            else:
+                self._run_realtime()
+        except (_rclpy.RCLError, InvalidHandle):
+            if self.context.ok():
+                raise
+            # SIGINT/SIGTERM: rclpy shut the context down while a step published, before
+            # destroy_node stopped this loop; the node is going away, the loop ends quietly.
 
     def _run_fast(self) -> None:
         """As fast as possible: one lock per publish period, messages sent in bursts."""

@@ -20,20 +20,27 @@ import signal
 import subprocess
 import sys
 import time
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
+from uuid import uuid4
 
 import numpy as np
+from action_msgs.msg import GoalStatus, GoalStatusArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
+from rclpy.action.client import ClientGoalHandle
+from rclpy.qos import qos_profile_action_status_default
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from unique_identifier_msgs.msg import UUID
 
 from kr6_bringup_scripts.bag import tools as bag_tools
 from kr6_bringup_scripts.processes import NodeProcess
 from kr6_description.ros import names, qos
-from kr6_description.ros.conversions import pose_from_matrix
+from kr6_description.ros.conversions import duration_to_seconds, pose_from_matrix
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import MotionSegment
 from kr6_kinematics.kinematics import Kinematics
@@ -157,6 +164,32 @@ def subscribe_joint_states(session) -> JointStateLog:
     return log
 
 
+@dataclass
+class WindowLog:
+    """The windows motion_server sent on ``joint_trajectory_controller/joint_trajectory``
+    as the client received them: (DDS source time, end stamp) ns each, the end being the
+    header stamp + the last point's ``time_from_start``."""
+
+    windows: list[tuple[int, int]] = field(default_factory=list)
+
+    def __call__(self, msg: JointTrajectory, info: dict) -> None:
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        end = stamp + int(duration_to_seconds(msg.points[-1].time_from_start) * 1e9)
+        self.windows.append((int(info["source_timestamp"]), end))
+
+    def end_after_s(self, kill_ns: int) -> float:
+        """From ``kill_ns`` to the end of the last window sent before it (s; NaN if none)."""
+        sent = [end for source, end in self.windows if source < kill_ns]
+        return (sent[-1] - kill_ns) * 1e-9 if sent else float("nan")
+
+
+def subscribe_windows(session) -> WindowLog:
+    log = WindowLog()
+    session.node.create_subscription(JointTrajectory, names.JTC_JOINT_TRAJECTORY, log,
+                                     qos.COMMAND)
+    return log
+
+
 def start_and_wait(session, names_: Sequence[str], log: JointStateLog,
                    ros_args: dict[str, list[str]] | None = None) -> dict[str, NodeProcess]:
     """Start nodes; wait (bounded) for /joint_states data and motion_server's endpoints."""
@@ -253,35 +286,93 @@ def ptp(q: np.ndarray, velocity_scaling: float = 1.0) -> MotionSegment:
                          velocity_scaling=velocity_scaling, acceleration_scaling=1.0)
 
 
-def send_goal(session, segments: list[MotionSegment]):
+#: action_msgs/GoalStatus values of a goal the server has accepted (accepted .. aborted).
+ACCEPTED_STATES = frozenset(range(GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_ABORTED + 1))
+#: A result not received this long after the request is asked for again (s).
+RESULT_RESEND_S = 2.0
+
+
+@dataclass
+class MotionClient:
+    """The session's one ExecuteMotion client, and the newest status the server's
+    ``_action/status`` topic gave each goal (uuid bytes -> action_msgs/GoalStatus value)."""
+
+    action: ActionClient
+    status: dict[bytes, int] = field(default_factory=dict)
+
+    def on_status(self, msg: GoalStatusArray) -> None:
+        for goal in msg.status_list:
+            self.status[bytes(goal.goal_info.goal_id.uuid)] = goal.status
+
+
+_MOTION_CLIENTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def motion_client(session) -> MotionClient:
+    """The session's :class:`MotionClient`, made at first use (one per session: a client
+    per goal would leave its endpoints behind, and every restarted server would have to
+    discover them all)."""
+    client = _MOTION_CLIENTS.get(session)
+    if client is None:
+        client = MotionClient(ActionClient(session.node, ExecuteMotion, names.EXECUTE_MOTION))
+        session.node.create_subscription(GoalStatusArray,
+                                         f"{names.EXECUTE_MOTION}/_action/status",
+                                         client.on_status, qos_profile_action_status_default)
+        _MOTION_CLIENTS[session] = client
+    return client
+
+
+def send_goal(session, segments: list[MotionSegment]) -> ClientGoalHandle:
     """Send an ExecuteMotion goal; its accepted handle. Resent every ``ANSWER_TIMEOUT_S``
     (bounded) while unanswered: a goal sent before a freshly started server matched this
-    client is lost. The first goal accepted wins (a late answer to an earlier copy too)."""
-    action = ActionClient(session.node, ExecuteMotion, names.EXECUTE_MOTION)
-    futures = []
+    client is lost, and so is the answer the server sends before it matched this client's
+    reader. A copy whose answer was lost but which the server's status topic shows
+    accepted is that goal (it runs: a second copy would be refused or run after it). The
+    first copy accepted, by either sign, wins."""
+    client = motion_client(session)
+    goal = ExecuteMotion.Goal(segments=segments)
+    sent: list[tuple[UUID, object]] = []
+
+    def first_accepted() -> ClientGoalHandle | None:
+        for uuid, future in sent:
+            if future.done() and future.result().accepted:
+                return future.result()
+            if client.status.get(bytes(uuid.uuid)) in ACCEPTED_STATES:
+                return ClientGoalHandle(client.action, uuid,
+                                        ExecuteMotion.Impl.SendGoalService.Response(
+                                            accepted=True))
+        return None
 
     def answered() -> bool:
-        return any(f.done() and f.result().accepted for f in futures) or (
-            bool(futures) and all(f.done() for f in futures))
+        return first_accepted() is not None or all(f.done() for _, f in sent)
     for _ in range(ANSWER_ATTEMPTS):
-        if not session.spin_until(action.server_is_ready, START_TIMEOUT_S):
+        if not session.spin_until(client.action.server_is_ready, START_TIMEOUT_S):
             break
-        futures.append(action.send_goal_async(ExecuteMotion.Goal(segments=segments)))
+        uuid = UUID(uuid=list(uuid4().bytes))
+        sent.append((uuid, client.action.send_goal_async(goal, goal_uuid=uuid)))
         if session.spin_until(answered, ANSWER_TIMEOUT_S):
             break
-    accepted = [f.result() for f in futures if f.done() and f.result().accepted]
-    if accepted:
-        return accepted[0]
-    if futures and all(f.done() for f in futures):
+    handle = first_accepted()
+    if handle is not None:
+        return handle
+    if sent and all(f.done() for _, f in sent):
         raise AssertionError("goal rejected")
-    raise AssertionError(f"{names.EXECUTE_MOTION}: no answer to {len(futures)} goals")
+    raise AssertionError(f"{names.EXECUTE_MOTION}: no answer to {len(sent)} goals")
 
 
-def result_of(session, handle) -> ExecuteMotion.Result:
-    future = handle.get_result_async()
-    if not session.spin_until(future.done, MOTION_TIMEOUT_S):
-        raise AssertionError(f"no result within {MOTION_TIMEOUT_S} s")
-    return future.result().result
+def result_of(session, handle: ClientGoalHandle) -> ExecuteMotion.Result:
+    """The goal's result (bounded); asked for again every ``RESULT_RESEND_S`` (an answer
+    sent before the server matched this client's reader is lost)."""
+    deadline = time.monotonic() + MOTION_TIMEOUT_S
+    futures = []
+    while True:
+        futures.append(handle.get_result_async())
+        remaining = deadline - time.monotonic()
+        if session.spin_until(lambda: any(f.done() for f in futures),
+                              min(RESULT_RESEND_S, max(remaining, 0.0))):
+            return next(f for f in futures if f.done()).result().result
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"no result within {MOTION_TIMEOUT_S} s")
 
 
 def kill_motion_server_mid_motion(session, log: JointStateLog, server: NodeProcess,

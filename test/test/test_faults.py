@@ -23,7 +23,8 @@ from kr6_system_tests.faults import (GOAL_POSITION_TOL_M, MOVING_SPEED, REST_HOL
                                      kill_motion_server_mid_motion, kill_recorder_and_recover,
                                      logs, ptp, recording_loss, result_of, send_goal,
                                      serve_after_restart, start_and_wait,
-                                     subscribe_joint_states, time_to_rest)
+                                     subscribe_joint_states, subscribe_windows,
+                                     time_to_rest)
 
 #: The recorder records this long (s of /joint_states received) before it is killed.
 RECORD_S = 3.0
@@ -93,21 +94,27 @@ def test_a_killed_recorder_loses_at_most_a_second_after_recover(ros, tmp_path):
 
 def test_a_killed_motion_server_leaves_the_robot_at_rest_and_a_restarted_one_serves(ros):
     log = subscribe_joint_states(ros)
+    windows = subscribe_windows(ros)
     procs = start_and_wait(ros, ("sim_robot", "motion_server"), log)
     q0 = np.array(log.q[-1])
-    rest = []
+    rest, seen = [], []
     for k in range(KILLS):
         stop = kill_motion_server_mid_motion(ros, log, procs["motion_server"], q0 + SWEEP,
                                              KILL_DELAY_S * k)
         assert stop.speed_at_kill >= MOVING_SPEED
         assert np.max(np.abs(log.v[-1])) <= REST_VELOCITY_TOL
         rest.append(stop.rest_after_s)
+        seen.append(f"kill {k + 1} at {stop.speed_at_kill:.2f} rad/s: at rest after "
+                    f"{stop.rest_after_s:.3f} s, the last window sent before it ended "
+                    f"{windows.end_after_s(stop.kill_ns):.3f} s after it")
+        windows.windows.clear()
         stale = goal_pose_readers(ros)
         procs["motion_server"] = restarted = ros.start("motion_server")
         home = result_of(ros, send_goal(ros, [ptp(q0, 0.5)]))
         assert home.error_code.val == ErrorCodes.SUCCESS, home.message
-    assert np.median(rest) <= REST_WITHIN_S, f"at rest {rest} s after the kills"
-    assert max(rest) <= REST_WITHIN_S + LOADED_HOST_SLACK_S, f"at rest {rest} s after the kills"
+    why = "\n".join(seen) + "\nsim_robot:\n" + procs["sim_robot"].tail()
+    assert np.median(rest) <= REST_WITHIN_S, why
+    assert max(rest) <= REST_WITHIN_S + LOADED_HOST_SLACK_S, why
 
     served = serve_after_restart(ros, log, restarted, stale, q0 + SWEEP, GOAL_POSE_STEP_M)
     assert served.result.error_code.val == ErrorCodes.SUCCESS, served.result.message

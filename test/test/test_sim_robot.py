@@ -166,3 +166,22 @@ def test_lockstep_is_deterministic(ros):
         ros.processes.remove(proc)
     assert len(runs[0]) == len(commands)
     assert runs[0] == runs[1]
+
+
+#: Stops in test_a_stopped_sim_exits_cleanly: before the fix about every second stop of a
+#: publishing sim printed the physics thread's "publisher's context is invalid" traceback.
+CLEAN_STOPS = 4
+
+
+def test_a_stopped_sim_exits_cleanly(ros):
+    """SIGINT while the physics thread publishes: exit 0, no traceback in the log (rclpy
+    shuts the context down before destroy_node stops the loop)."""
+    for _ in range(CLEAN_STOPS):
+        proc = ros.start("sim_robot")
+        client = SimClient(ros)
+        assert ros.spin_until(lambda: len(client.states) > 5 or not proc.alive(),
+                              START_TIMEOUT_S), proc.tail()
+        rc = proc.stop()
+        ros.processes.remove(proc)
+        log = proc.tail(200)
+        assert rc == 0 and "Traceback" not in log, f"exit {rc}:\n{log}"

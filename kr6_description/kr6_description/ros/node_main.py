@@ -16,7 +16,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
     """init, build the node, spin until Ctrl-C / shutdown, then clean up.
 
     A node whose parameters are invalid (``KeyError``/``ValueError`` while it is built)
-    exits with status 2 and the reason on stderr.
+    exits with status 2 and the reason on stderr; Ctrl-C (SIGINT) while it is built ends
+    it as a stop while it spins does (status 0, no traceback).
     """
     rclpy.init(args=args)
     try:
@@ -25,6 +26,9 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         print(f"{make_node.__name__}: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return
     executor = make_executor()
     executor.add_node(node)
     try:
