@@ -16,28 +16,35 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
     """init, build the node, spin until Ctrl-C / shutdown, then clean up.
 
     A node whose parameters are invalid (``KeyError``/``ValueError`` while it is built)
-    exits with status 2 and the reason on stderr; Ctrl-C (SIGINT) while it is built ends
-    it as a stop while it spins does (status 0, no traceback).
+    exits with status 2 and the reason on stderr. A stop (SIGINT, SIGTERM) ends it with
+    status 0 and no traceback whenever it comes: while the node is built or the executor
+    made too (rclpy shuts the context down first, so what was being created then fails).
     """
     rclpy.init(args=args)
+    context = rclpy.get_default_context()
+    node: Node | None = None
+    executor: Executor | None = None
     try:
-        node = make_node()
-    except (KeyError, ValueError) as exc:
-        print(f"{make_node.__name__}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.try_shutdown()
-        return
-    executor = make_executor()
-    executor.add_node(node)
-    try:
+        try:
+            node = make_node()
+        except (KeyError, ValueError) as exc:
+            if not context.ok():
+                return
+            print(f"{make_node.__name__}: {exc}", file=sys.stderr)
+            sys.exit(2)
+        executor = make_executor()
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 -- re-raised unless the context was shut down
+        if context.ok():
+            raise
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
 
 
