@@ -25,6 +25,9 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
     node: Node | None = None
     executor: Executor | None = None
     try:
+        # The executor first: made on a context a stop has already shut down, rclpy's
+        # executor fails half-built and its __del__ prints a traceback.
+        executor = make_executor()
         try:
             node = make_node()
         except (KeyError, ValueError) as exc:
@@ -32,7 +35,6 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
                 return
             print(f"{make_node.__name__}: {exc}", file=sys.stderr)
             sys.exit(2)
-        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
