@@ -18,7 +18,11 @@ was wrong (ros2_controllers rejects such goals without a result; kr6 accepts and
 aborts them at once so that the client learns why), a bad topic message is logged.
 Output: ``/joint_states`` (position, velocity, effort = applied drive torque) at
 ``publish_rate``; ``/kr6/sim/status`` (diagnostic_msgs/DiagnosticArray, 1 Hz:
-real-time factor, steps, stalls, clamped references); optionally ``/clock``.
+real-time factor, steps, stalls, clamped references, and ``joint_states_subscribers``:
+the readers the /joint_states writer has matched, the one side of a match no other node
+can see -- a volatile writer sends a reader nothing it wrote before matching it, so
+whoever must get every state of a lock-step sim, a recorder, waits for its count before
+the first command); optionally ``/clock``.
 Services: ``/kr6/sim/reset`` (std_srvs/Trigger), ``/kr6/sim/set_state``
 (kr6_interfaces/SetJointState), ``/kr6/sim/step`` (kr6_interfaces/StepSimulation: N
 physics steps of a lock-step sim, Gazebo's WorldControl multi_step).
@@ -712,6 +716,7 @@ class SimRobot(Node):
             "clamped_reference_steps": str(controller.clamped_steps),
             "trajectories_ran_out": str(controller.ran_out),
             "refused_trajectories": str(self._rejected),
+            "joint_states_subscribers": str(self._js_pub.get_subscription_count()),
         }
         status = DiagnosticStatus(name="sim_robot", hardware_id="kr6_2",
                                   level=DiagnosticStatus.OK, message=mode,

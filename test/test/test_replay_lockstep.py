@@ -25,28 +25,35 @@ REPLAY_TIMEOUT_S = 60.0
 Q_START = np.array([0.0, 0.0, 0.0, 0.0, math.pi / 2, 0.0])
 
 
-def _wait_sim(ros, proc, pub=None) -> list[JointState]:
+def _wait_sim(ros, proc, pub=None, readers: int = 1) -> list[JointState]:
     """Wait until the lock-step sim is up, then subscribe to its /joint_states and wait
     until the endpoints are matched: ours to the sim's state publisher, the command
-    publisher (if any) to the sim's command subscription.
+    publisher (if any) to the sim's command subscription, and the sim's state publisher
+    to ``readers`` subscriptions (ours, a recorder's).
 
     Up = its first /kr6/sim/status (a timer of its executor, so its constructor, which
     publishes the start state, has finished): a subscription created later never gets
-    that start state, which is no reply to a command.
+    that start state, which is no reply to a command. The sim's side of the state match
+    is seen nowhere but in its status (``joint_states_subscribers``): a state written
+    before the sim's writer has matched a reader never reaches that reader, although the
+    reader may already count the writer as matched.
     """
-    status: list[DiagnosticArray] = []
-    status_sub = ros.node.create_subscription(DiagnosticArray, names.SIM_STATUS,
-                                              status.append, qos.STATE)
+    status: list[dict[str, str]] = []
+    status_sub = ros.node.create_subscription(
+        DiagnosticArray, names.SIM_STATUS,
+        lambda m: status.append({kv.key: kv.value for kv in m.status[0].values}), qos.STATE)
     assert ros.spin_until(lambda: bool(status) or not proc.alive(), START_TIMEOUT_S) and \
         proc.alive(), proc.tail()
-    ros.node.destroy_subscription(status_sub)
     states: list[JointState] = []
     # Deep queue: a replay that falls behind (host stall) catches up in a burst.
     sub = ros.node.create_subscription(JointState, names.JOINT_STATES, states.append,
                                        qos.RECORDER)
     assert ros.spin_until(lambda: sub.get_publisher_count() > 0 and
-                          (pub is None or subscribers_matched(ros.node, pub)) or
-                          not proc.alive(), START_TIMEOUT_S) and proc.alive(), proc.tail()
+                          (pub is None or subscribers_matched(ros.node, pub)) and
+                          int(status[-1]["joint_states_subscribers"]) >= readers or
+                          not proc.alive(), START_TIMEOUT_S) and proc.alive(), \
+        f"{status[-1]}\n{proc.tail()}"
+    ros.node.destroy_subscription(status_sub)
     return states
 
 
@@ -57,7 +64,7 @@ def test_replayed_effort_commands_reproduce_the_joint_states(ros, tmp_path):
                                               JOINT_STATES])
     recorder.wait_for_log("recording to", timeout_s=START_TIMEOUT_S)
     pub = ros.node.create_publisher(Float64MultiArray, names.EFFORT_COMMAND, qos.COMMAND)
-    states = _wait_sim(ros, sim, pub)
+    states = _wait_sim(ros, sim, pub, readers=2)
     # the recorder too must have matched the command publisher and the sim's states (its
     # own side of the match: a reader drops what comes before it knows the writer)
     assert ros.spin_until(lambda: subscribers_matched(ros.node, pub, at_least=2) and all(

@@ -92,6 +92,20 @@ def _to(q: np.ndarray, seconds: float = 1.0) -> JointTrajectory:
             sec=int(seconds), nanosec=int(round((seconds % 1) * 1e9))))])
 
 
+def test_status_counts_the_state_readers_its_writer_matched(sim):
+    """``joint_states_subscribers``: the sim's side of each /joint_states match (no other
+    node sees it), up with a new reader and down when it leaves."""
+    def readers() -> int:
+        return int(sim.status.get("joint_states_subscribers", "-1"))
+
+    assert sim.ros.spin_until(lambda: readers() == 1, 5.0), sim.status
+    second = sim.ros.node.create_subscription(JointState, names.JOINT_STATES,
+                                              lambda _m: None, qos.STATE)
+    assert sim.ros.spin_until(lambda: readers() == 2, 5.0), sim.status
+    sim.ros.node.destroy_subscription(second)
+    assert sim.ros.spin_until(lambda: readers() == 1, 5.0), sim.status
+
+
 def test_position_mode_reaches_the_trajectory_target(sim):
     assert sim.ros.spin_until(lambda: sim.trajectory.get_subscription_count() > 0, 10.0)
     sim.trajectory.publish(_to(Q_TEST))
