@@ -77,6 +77,22 @@ def _per_call_us(function: Callable[[object], object], items: Sequence[object]) 
     return _fastest(loop) / len(items) * 1e6
 
 
+def _enumeration_us(kin: Kinematics, Q: np.ndarray) -> tuple[float, float]:
+    """(C kernel, Python reference) time (us) of the single-pose IK's branch enumeration.
+
+    The flange pose at every row of Q (N, 6), seeded with that row; the two return the
+    same values bit for bit (kr6_kinematics/test/test_ik_kernel.py).
+    """
+    solver = kin._ik
+    flange = kin.forward_kinematics_batch(Q, link="flange")
+    args = [(pose, pose, False, tuple(q), False)
+            for pose, q in zip(map(kin._pose_values, flange), Q)]
+    kernel = solver._entries
+    reference = solver.entries_reference
+    return (_per_call_us(lambda a: kernel(*a), args),
+            _per_call_us(lambda a: reference(*a), args))
+
+
 def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
              ) -> list[Measurement]:
     """Measure the kinematics core and ``report`` one line per figure; return them all."""
@@ -97,6 +113,8 @@ def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
                            for X, q in pairs])
     fk_rate = n_batch / _fastest(lambda: kin.forward_kinematics_batch(Q_batch))
     ik_rate = n_batch / _fastest(lambda: kin.inverse_kinematics_batch(X_batch))
+
+    enum_c_us, enum_py_us = _enumeration_us(kin, Q_single)
 
     pin_model = build_pinocchio_model(model)
     data = pin_model.createData()
@@ -127,6 +145,9 @@ def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
                     f">= {FK_BATCH_TARGET:.0e}", fk_rate >= FK_BATCH_TARGET),
         Measurement(f"IK batched, N = {n_batch:,}, 8 branches", ik_rate, "poses/s",
                     f">= {IK_BATCH_TARGET:.0e}", ik_rate >= IK_BATCH_TARGET),
+        Measurement("IK branch enumeration, C kernel", enum_c_us, "us"),
+        Measurement("IK branch enumeration, Python reference", enum_py_us, "us"),
+        Measurement("  C kernel speed-up vs Python reference", enum_py_us / enum_c_us, "x"),
         Measurement("Pinocchio framesForwardKinematics + oMf", pin_frames_us, "us"),
         Measurement("Pinocchio forwardKinematics + oMi", pin_joints_us, "us"),
         Measurement("  kr6 single FK speed-up vs Pinocchio frames", pin_frames_us / fk_us,

@@ -38,6 +38,7 @@ from typing import Sequence
 
 import numpy as np
 
+from kr6_kinematics._ik_kernel import Kernel
 from kr6_kinematics.fk import BLOCK, Geometry, compose, flange_from_sincos
 
 #: Branch names, indexed ``4 * back + 2 * down + flip``.
@@ -190,8 +191,13 @@ def _turns(q: float, seed: float, limits: tuple[float, float, float, float, floa
 
 
 class ScalarSolver:
-    """Single-pose IK on Python floats: the closed form, then every 2pi-equivalent within
-    limits, the residuals and the sorting (a few tens of microseconds per pose)."""
+    """Single-pose IK on floats: the closed form, then every 2pi-equivalent within
+    limits, the residuals and the sorting (a few tens of microseconds per pose).
+
+    The branch enumeration runs in C (:mod:`kr6_kinematics._ik_kernel`, bit-identical to
+    :meth:`entries_reference`, the Python formulation it was written from; the MoveIt
+    /compute_ik latency target of ``bench/bench_moveit.py`` needs it).
+    """
 
     def __init__(self, g: Geometry, joint_names: Sequence[str], weights: Sequence[float]) -> None:
         self.g = g
@@ -208,6 +214,17 @@ class ScalarSolver:
         self.k_offset = a2 * a2 + L * L
         self.cos_phi = math.cos(g.elbow_angle)
         self.sin_phi = math.sin(g.elbow_angle)
+        self._entries = Kernel(self.kernel_constants()).entries
+
+    def kernel_constants(self) -> tuple[float, ...]:
+        """The 69 constants of :class:`kr6_kinematics._ik_kernel.Kernel`, in its order."""
+        g = self.g
+        return (*g.theta_offset, *self.weights_sq, *self.lo_t, *self.hi_t, *self.lo,
+                *self.hi, g.d1, g.a1, g.a2, g.a3, g.d4, g.d6, g.elbow_length,
+                self.reach_max, self.reach_min, self.k_scale, self.k_offset, self.cos_phi,
+                self.sin_phi, SHOULDER_SINGULAR_TOLERANCE, ELBOW_SINGULAR_TOLERANCE,
+                WRIST_SINGULAR_TOLERANCE, REACH_TOLERANCE, _INV_TWO_SQRT2, _PI, _TWO_PI,
+                float(g.tool_kind), *g.X_FT)
 
     def clamp(self, j: int, q: float) -> float:
         """q clamped into joint j's limits."""
@@ -269,13 +286,17 @@ class ScalarSolver:
                          + e8 * e8 + e9 * e9 + e10 * e10)
         return sqrt(dx * dx + dy * dy + dz * dz), 2.0 * asin(min(1.0, _INV_TWO_SQRT2 * frob))
 
-    def _entries(self, X_BF: tuple, target: tuple, tool: bool, seed: Sequence[float],
-                 include_out_of_limits: bool) -> tuple[list[tuple], float, tuple[str, ...], int]:
+    def entries_reference(self, X_BF: tuple, target: tuple, tool: bool,
+                          seed: Sequence[float], include_out_of_limits: bool
+                          ) -> tuple[list[tuple], float, tuple[str, ...], int]:
         """([(out_of_limits, distance, branch, q, residual m, residual rad), ...],
         out_of_reach_by, singularities, number of reachable branches).
 
-        Written out flat for speed: A2, A3 and A5 have at most one value within limits
-        (checked inline), A1, A4 and A6 up to three (:func:`_turns`).
+        The Python formulation of the branch enumeration; :meth:`solve` runs its C
+        translation (``self._entries``), which returns the same values bit for bit.
+
+        Written out flat (the C follows it line by line): A2, A3 and A5 have at most one
+        value within limits (checked inline), A1, A4 and A6 up to three (:func:`_turns`).
         """
         g = self.g
         o1, o2, o3, o4, o5, o6 = g.theta_offset
