@@ -93,16 +93,17 @@ def _enumeration_us(kin: Kinematics, Q: np.ndarray) -> tuple[float, float]:
             _per_call_us(lambda a: reference(*a), args))
 
 
-def _with_reference_enumeration(kin: Kinematics, function: Callable[[], float]) -> float:
-    """``function()`` with the single-pose IK running the Python branch enumeration
-    (``ScalarSolver.entries_reference``) instead of the C kernel."""
+def _with_python_formulation(kin: Kinematics, function: Callable[[], float]) -> float:
+    """``function()`` with the single-pose IK running its Python formulation (the branch
+    enumeration ``entries_reference`` and ``solutions_reference``) instead of the C
+    kernel."""
     solver = kin._ik
-    kernel = solver._entries
-    solver._entries = solver.entries_reference
+    kernel = solver._entries, solver._solutions
+    solver._entries, solver._solutions = solver.entries_reference, solver.solutions_reference
     try:
         return function()
     finally:
-        solver._entries = kernel
+        solver._entries, solver._solutions = kernel
 
 
 def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
@@ -121,7 +122,7 @@ def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
     fk_us = _per_call_us(kin.forward_kinematics, q_list)
     ik_us = _per_call_us(lambda pair: kin.inverse_kinematics(pair[0], seed=pair[1]), pairs)
     ik_noseed_us = _per_call_us(kin.inverse_kinematics, X_list)
-    ik_python_us = _with_reference_enumeration(kin, lambda: _per_call_us(
+    ik_python_us = _with_python_formulation(kin, lambda: _per_call_us(
         lambda pair: kin.inverse_kinematics(pair[0], seed=pair[1]), pairs))
     n_solutions = np.mean([len(kin.inverse_kinematics(X, seed=q).solutions)
                            for X, q in pairs])
@@ -154,7 +155,7 @@ def run_core(report: Callable[[str], object] = print, n_batch: int = N_BATCH
                     f"<= {IK_SINGLE_TARGET_US:g} us", ik_us <= IK_SINGLE_TARGET_US),
         Measurement("IK single call, all solutions, no seed", ik_noseed_us, "us",
                     f"<= {IK_SINGLE_TARGET_US:g} us", ik_noseed_us <= IK_SINGLE_TARGET_US),
-        Measurement("  the same, Python branch enumeration", ik_python_us, "us"),
+        Measurement("  the same, Python formulation of the kernel", ik_python_us, "us"),
         Measurement("  C kernel speed-up of the IK single call", ik_python_us / ik_us, "x"),
         Measurement("IK solutions per pose (mean)", float(n_solutions), "count"),
         Measurement(f"FK batched, N = {n_batch:,}", fk_rate, "poses/s",

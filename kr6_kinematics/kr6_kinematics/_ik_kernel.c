@@ -1,18 +1,22 @@
-/* The branch enumeration of the single-pose IK in C: ScalarSolver.entries_reference
- * (kr6_kinematics/ik.py, thesis section 3.6) operation for operation.
+/* The single-pose IK's inner loops in C: ScalarSolver.entries_reference (the branch
+ * enumeration, kr6_kinematics/ik.py, thesis section 3.6) operation for operation, and
+ * ScalarSolver.solutions_reference (the IKSolution objects of the sorted entries).
  *
- * Why: on the MoveIt-typed /compute_ik the Python enumeration is a third of the
- * request's handler time, and the service's p50 target is 1.25x a canned-response
- * server (bench/bench_moveit.py; in-process: bench/bench_kinematics_core.py, "IK
- * branch enumeration"). Results are bit-identical to the Python reference: the same
- * IEEE operations in the same order (built with -ffp-contract=off and -fno-builtin, so
- * that no multiply-add is fused and sin/cos/atan2/asin are glibc's, as in Python's
- * math module), checked by kr6_kinematics/test/test_ik_kernel.py.
+ * Why: in Python these two were four fifths of a single IK call and a third of the
+ * MoveIt-typed /compute_ik's handler, whose p50 target is 1.25x a canned-response server
+ * (bench/bench_moveit.py). bench/bench_kinematics_core.py prints, in one run, the
+ * enumeration in C and in Python ("IK branch enumeration") and the IK single call with
+ * the C kernel and with the Python formulation. Results are bit-identical to the Python
+ * reference: the same IEEE operations in the same order (built with -ffp-contract=off
+ * and -fno-builtin, so that no multiply-add is fused and sin/cos/atan2/asin are glibc's,
+ * as in Python's math module), checked by kr6_kinematics/test/test_ik_kernel.py.
  *
- * Kernel(constants) holds the geometry, limits and tolerances (ScalarSolver builds
- * it); Kernel.entries(X_BF, target, tool, seed, include_out_of_limits) returns what
- * the reference returns: ([(out_of_limits, distance, branch, q, residual m,
- * residual rad), ...], out_of_reach_by, singularities, number of reachable branches).
+ * Kernel(constants, solution_type, branches, rows) holds the geometry, limits and
+ * tolerances (ScalarSolver builds it). Kernel.entries(X_BF, target, tool, seed,
+ * include_out_of_limits) returns what entries_reference returns: ([(out_of_limits,
+ * distance, branch, q, residual m, residual rad), ...], out_of_reach_by,
+ * singularities, number of reachable branches); Kernel.solutions(sorted entries) what
+ * solutions_reference returns.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -29,7 +33,17 @@ typedef struct {
     double pi, two_pi;
     int tool_kind;
     double X_FT[12];
+    /* solutions(): the IKSolution type, its six slot descriptors (q, within_limits,
+     * branch, distance_to_seed, residual_translation, residual_rotation), the branch
+     * names and rows(bytes) -> read-only (n, 6) float array. */
+    PyTypeObject *solution_type;
+    PyObject *slots[6];
+    PyObject *branches;
+    PyObject *rows;
 } Kernel;
+
+static const char *const SLOT_NAMES[6] = {"q", "within_limits", "branch", "distance_to_seed",
+                                          "residual_translation", "residual_rotation"};
 
 static PyObject *s_shoulder, *s_elbow, *s_wrist;
 
@@ -59,16 +73,40 @@ static int read_floats(PyObject *obj, double *out, Py_ssize_t n, const char *wha
     return 0;
 }
 
-/* Kernel(constants): a sequence of 69 floats, in the order of ScalarSolver.kernel_constants. */
+/* Kernel(constants, solution_type, branches, rows): constants a sequence of 69 floats in
+ * the order of ScalarSolver.kernel_constants; solution_type the slotted IKSolution class,
+ * branches the 8 branch names, rows a callable bytes -> read-only (n, 6) float array
+ * (the three for solutions()). */
 static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
 {
-    static char *keywords[] = {"constants", NULL};
-    PyObject *seq;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O", keywords, &seq))
+    static char *keywords[] = {"constants", "solution_type", "branches", "rows", NULL};
+    PyObject *seq, *type, *branches, *rows;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO!O!O", keywords, &seq, &PyType_Type,
+                                     &type, &PyTuple_Type, &branches, &rows))
         return -1;
+    if (PyTuple_GET_SIZE(branches) != 8) {
+        PyErr_SetString(PyExc_ValueError, "branches: expected the 8 branch names");
+        return -1;
+    }
+    if (!PyCallable_Check(rows)) {
+        PyErr_SetString(PyExc_TypeError, "rows: expected a callable bytes -> (n, 6) array");
+        return -1;
+    }
     double c[N_CONSTANTS];
     if (read_floats(seq, c, N_CONSTANTS, "constants") < 0)
         return -1;
+    PyObject *slots[6];
+    for (int j = 0; j < 6; j++) {
+        slots[j] = PyObject_GetAttrString(type, SLOT_NAMES[j]);
+        if (!slots[j] || !Py_TYPE(slots[j])->tp_descr_set) {
+            if (slots[j])
+                PyErr_Format(PyExc_TypeError, "solution_type: '%s' is not a slot",
+                             SLOT_NAMES[j]);
+            for (int i = 0; i <= j; i++)
+                Py_XDECREF(slots[i]);
+            return -1;
+        }
+    }
     int k = 0;
     for (int j = 0; j < 6; j++) self->o[j] = c[k++];
     for (int j = 0; j < 6; j++) self->w[j] = c[k++];
@@ -86,6 +124,14 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
     self->pi = c[k++]; self->two_pi = c[k++];
     self->tool_kind = (int)c[k++];
     for (int j = 0; j < 12; j++) self->X_FT[j] = c[k++];
+    Py_INCREF(type);
+    Py_XSETREF(self->solution_type, (PyTypeObject *)type);
+    for (int j = 0; j < 6; j++)
+        Py_XSETREF(self->slots[j], slots[j]);
+    Py_INCREF(branches);
+    Py_XSETREF(self->branches, branches);
+    Py_INCREF(rows);
+    Py_XSETREF(self->rows, rows);
     if (k != N_CONSTANTS) {
         PyErr_SetString(PyExc_SystemError, "_ik_kernel: constant count mismatch");
         return -1;
@@ -393,10 +439,104 @@ fail:
     return NULL;
 }
 
+/* ik.ScalarSolver.solutions_reference: the IKSolution of every sorted entry, q the rows of
+ * one read-only (n, 6) array (from rows(bytes of the q values)), within_limits
+ * not out_of_limits, branch its name; the entries' float objects are reused. */
+static PyObject *Kernel_solutions(Kernel *k, PyObject *entries)
+{
+    if (!k->solution_type) {
+        PyErr_SetString(PyExc_RuntimeError, "Kernel: not initialised");
+        return NULL;
+    }
+    if (!PyList_Check(entries)) {
+        PyErr_SetString(PyExc_TypeError, "solutions(entries): expected a list of entries");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(entries);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *e = PyList_GET_ITEM(entries, i);
+        if (!PyTuple_Check(e) || PyTuple_GET_SIZE(e) != 6 || !PyTuple_Check(PyTuple_GET_ITEM(e, 3))
+            || PyTuple_GET_SIZE(PyTuple_GET_ITEM(e, 3)) != 6) {
+            PyErr_Format(PyExc_TypeError, "solutions: entry %zd is not an entry of entries()", i);
+            return NULL;
+        }
+    }
+    PyObject *buffer = PyBytes_FromStringAndSize(NULL, n * 6 * (Py_ssize_t)sizeof(double));
+    if (!buffer)
+        return NULL;
+    double *q = (double *)PyBytes_AS_STRING(buffer);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *qt = PyTuple_GET_ITEM(PyList_GET_ITEM(entries, i), 3);
+        for (int j = 0; j < 6; j++) {
+            q[6 * i + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(qt, j));
+            if (q[6 * i + j] == -1.0 && PyErr_Occurred()) {
+                Py_DECREF(buffer);
+                return NULL;
+            }
+        }
+    }
+    PyObject *Q = PyObject_CallOneArg(k->rows, buffer);
+    Py_DECREF(buffer);
+    if (!Q)
+        return NULL;
+    PyObject *result = PyTuple_New(n);
+    if (!result) {
+        Py_DECREF(Q);
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *e = PyList_GET_ITEM(entries, i);
+        long b = PyLong_AsLong(PyTuple_GET_ITEM(e, 2));
+        int out_of_limits = PyObject_IsTrue(PyTuple_GET_ITEM(e, 0));
+        if ((b == -1 && PyErr_Occurred()) || out_of_limits < 0)
+            goto fail;
+        if (b < 0 || b >= 8) {
+            PyErr_Format(PyExc_ValueError, "solutions: entry %zd has branch %ld", i, b);
+            goto fail;
+        }
+        PyObject *solution = k->solution_type->tp_alloc(k->solution_type, 0);
+        if (!solution)
+            goto fail;
+        PyTuple_SET_ITEM(result, i, solution);
+        PyObject *row = PySequence_GetItem(Q, i);
+        if (!row)
+            goto fail;
+        PyObject *values[6] = {row, out_of_limits ? Py_False : Py_True,
+                               PyTuple_GET_ITEM(k->branches, b), PyTuple_GET_ITEM(e, 1),
+                               PyTuple_GET_ITEM(e, 4), PyTuple_GET_ITEM(e, 5)};
+        for (int j = 0; j < 6; j++) {
+            if (Py_TYPE(k->slots[j])->tp_descr_set(k->slots[j], solution, values[j]) < 0) {
+                Py_DECREF(row);
+                goto fail;
+            }
+        }
+        Py_DECREF(row);
+    }
+    Py_DECREF(Q);
+    return result;
+fail:
+    Py_DECREF(Q);
+    Py_DECREF(result);
+    return NULL;
+}
+
+static void Kernel_dealloc(Kernel *self)
+{
+    Py_XDECREF(self->solution_type);
+    for (int j = 0; j < 6; j++)
+        Py_XDECREF(self->slots[j]);
+    Py_XDECREF(self->branches);
+    Py_XDECREF(self->rows);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
 static PyMethodDef Kernel_methods[] = {
     {"entries", (PyCFunction)(void (*)(void))Kernel_entries, METH_FASTCALL,
      "entries(X_BF, target, tool, seed, include_out_of_limits) -> (entries, "
      "out_of_reach_by, singularities, n_branches), as ScalarSolver.entries_reference."},
+    {"solutions", (PyCFunction)Kernel_solutions, METH_O,
+     "solutions(sorted entries) -> tuple of IKSolution, as "
+     "ScalarSolver.solutions_reference."},
     {NULL, NULL, 0, NULL}
 };
 
@@ -409,6 +549,7 @@ static PyTypeObject KernelType = {
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)Kernel_init,
+    .tp_dealloc = (destructor)Kernel_dealloc,
     .tp_methods = Kernel_methods,
 };
 

@@ -93,6 +93,11 @@ _new = object.__new__
 _SLOTS = tuple(getattr(IKSolution, name).__set__ for name in IKSolution.__slots__)
 
 
+def _rows(buffer: bytes) -> np.ndarray:
+    """The read-only (n, 6) array of n joint vectors packed as doubles in ``buffer``."""
+    return np.frombuffer(buffer).reshape(-1, 6)
+
+
 def _solution(q: np.ndarray, within_limits: bool, branch: str, distance_to_seed: float,
               residual_translation: float, residual_rotation: float) -> IKSolution:
     """IKSolution with its slots filled directly: the same object as ``IKSolution(...)``
@@ -194,9 +199,10 @@ class ScalarSolver:
     """Single-pose IK on floats: the closed form, then every 2pi-equivalent within
     limits, the residuals and the sorting (a few tens of microseconds per pose).
 
-    The branch enumeration runs in C (:mod:`kr6_kinematics._ik_kernel`, bit-identical to
-    :meth:`entries_reference`, the Python formulation it was written from; the MoveIt
-    /compute_ik latency target of ``bench/bench_moveit.py`` needs it).
+    The branch enumeration and the building of the solutions run in C
+    (:mod:`kr6_kinematics._ik_kernel`, bit-identical to :meth:`entries_reference` and
+    :meth:`solutions_reference`, the Python formulation it was written from: about 3x faster
+    in all, ``bench/bench_kinematics_core.py``).
     """
 
     def __init__(self, g: Geometry, joint_names: Sequence[str], weights: Sequence[float]) -> None:
@@ -214,7 +220,9 @@ class ScalarSolver:
         self.k_offset = a2 * a2 + L * L
         self.cos_phi = math.cos(g.elbow_angle)
         self.sin_phi = math.sin(g.elbow_angle)
-        self._entries = Kernel(self.kernel_constants()).entries
+        kernel = Kernel(self.kernel_constants(), IKSolution, BRANCHES, _rows)
+        self._entries = kernel.entries
+        self._solutions = kernel.solutions
 
     def kernel_constants(self) -> tuple[float, ...]:
         """The 69 constants of :class:`kr6_kinematics._ik_kernel.Kernel`, in its order."""
@@ -251,18 +259,26 @@ class ScalarSolver:
                                 f"lie {self.reach_min:.4f} to {self.reach_max:.4f} m from "
                                 f"joint A2)", excess, singular)
         entries.sort()
-        solutions: tuple[IKSolution, ...] = ()
-        if entries:
-            Q = np.fromiter(chain.from_iterable([e[3] for e in entries]), float,
-                            6 * len(entries)).reshape(-1, 6)
-            Q.flags.writeable = False
-            solutions = tuple([_solution(q, not e[0], BRANCHES[e[2]], e[1], e[4], e[5])
-                               for q, e in zip(Q, entries)])
+        solutions = self._solutions(entries)
         if solutions and solutions[0].within_limits:
             return IKResult(solutions, "", 0.0, singular)
         if not include_out_of_limits:
             entries = self._entries(X_BF, target, tool, seed, True)[0]
         return IKResult(solutions, self._limit_reason(entries, n_branches), 0.0, singular)
+
+    @staticmethod
+    def solutions_reference(entries: list[tuple]) -> tuple[IKSolution, ...]:
+        """The IKSolution of every sorted entry of :meth:`entries_reference`, their q the
+        rows of one read-only array: the Python formulation of the kernel's
+        ``solutions``, which :meth:`solve` runs (the same objects at about a quarter of the cost:
+        ``bench/bench_kinematics_core.py``)."""
+        if not entries:
+            return ()
+        Q = np.fromiter(chain.from_iterable([e[3] for e in entries]), float,
+                        6 * len(entries)).reshape(-1, 6)
+        Q.flags.writeable = False
+        return tuple([_solution(q, not e[0], BRANCHES[e[2]], e[1], e[4], e[5])
+                      for q, e in zip(Q, entries)])
 
     def _residual(self, t1: float, t2: float, t3: float, t4: float, t5: float, t6: float,
                   target: tuple, tool: bool) -> tuple[float, float]:

@@ -19,6 +19,7 @@ from kr6_description import Tool, default_model
 from kr6_description.poses import rotation_x, rotation_z
 from kr6_kinematics import Kinematics
 from kr6_kinematics._ik_kernel import Kernel
+from kr6_kinematics.ik import BRANCHES, IKSolution, _rows
 from kr6_kinematics.fk import compose
 
 SEED = 23
@@ -53,10 +54,24 @@ def _both(kin: Kinematics, X: np.ndarray, seed, include: bool, link: str = "tool
             solver.entries_reference(X_BF, target, tool, seed, include))
 
 
+def _fields(solution: IKSolution) -> str:
+    assert type(solution) is IKSolution
+    q = solution.q
+    assert q.dtype == np.float64 and q.shape == (6,) and not q.flags.writeable
+    return repr((q.tolist(), solution.within_limits, solution.branch,
+                 solution.distance_to_seed, solution.residual_translation,
+                 solution.residual_rotation))
+
+
 def _assert_identical(kin: Kinematics, X: np.ndarray, seed, link: str = "tool0") -> None:
+    """Entries, then the solution objects built from the sorted entries, identical."""
     for include in (False, True):
         fast, reference = _both(kin, X, seed, include, link)
         assert repr(fast) == repr(reference)
+        entries = sorted(fast[0])
+        built = kin._ik._solutions(entries)
+        expected = kin._ik.solutions_reference(entries)
+        assert list(map(_fields, built)) == list(map(_fields, expected))
 
 
 @pytest.mark.parametrize("robot", range(3), ids=["no tool", "translated tool", "rotated tool"])
@@ -108,8 +123,19 @@ def test_kernel_refuses_malformed_arguments():
     kin = _robots()[0]
     constants = kin._ik.kernel_constants()
     with pytest.raises(ValueError, match="expected 69 values"):
-        Kernel(constants[:-1])
-    kernel = Kernel(constants)
+        Kernel(constants[:-1], IKSolution, BRANCHES, _rows)
+    with pytest.raises(TypeError, match="'q' is not a slot"):
+        Kernel(constants, type("NoSlots", (), {"q": 1}), BRANCHES, _rows)
+    with pytest.raises(ValueError, match="8 branch names"):
+        Kernel(constants, IKSolution, BRANCHES[:7], _rows)
+    kernel = Kernel(constants, IKSolution, BRANCHES, _rows)
+    with pytest.raises(RuntimeError, match="not initialised"):
+        Kernel.__new__(Kernel).solutions([])
+    with pytest.raises(TypeError, match="entry 0 is not an entry"):
+        kernel.solutions([(False, 0.0, 0, (0.0,) * 5, 0.0, 0.0)])
+    with pytest.raises(ValueError, match="branch 8"):
+        kernel.solutions([(False, 0.0, 8, (0.0,) * 6, 0.0, 0.0)])
+    assert kernel.solutions([]) == ()
     pose = kin._pose_values(np.eye(4))
     with pytest.raises(ValueError, match="seed: expected 6 values"):
         kernel.entries(pose, pose, False, [0.0] * 5, False)
