@@ -39,8 +39,8 @@ def _robots() -> list[Kinematics]:
     model = default_model()
     shifted = np.eye(4)
     shifted[:3, 3] = [0.0, 0.03, 0.15]
-    return [Kinematics(model, Tool("none", np.eye(4))), Kinematics(model, Tool("shifted", shifted)),
-            Kinematics(model, _tilted_tool())]
+    return [Kinematics(model, Tool("none", np.eye(4))),
+            Kinematics(model, Tool("shifted", shifted)), Kinematics(model, _tilted_tool())]
 
 
 def _both(kin: Kinematics, X: np.ndarray, seed, include: bool, link: str = "tool0"):
