@@ -7,7 +7,8 @@ joint named, group ``manipulator``, ``avoid_collisions`` on), /kr6/compute_fk an
 /kr6/compute_ik with the same pose and seed, and servers of the moveit_msgs types
 answering a canned copy of the same response (``canned_servers.py``): the DDS + rclpy
 floor of those (large) messages. Targets: p50 within 1.25x of the canned server, p99
-<= 3 ms.
+<= 3 ms. Then the two MoveIt handlers in-process, hot and with the caches evicted before
+every call: the second is what "computing adds" on the wire.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from moveit_msgs.srv import GetPositionFK as MoveItGetPositionFK
 from moveit_msgs.srv import GetPositionIK as MoveItGetPositionIK
@@ -24,9 +26,14 @@ from canned_servers import MOVEIT_FK_SERVICE, MOVEIT_IK_SERVICE, Q, moveit_reque
 from kr6_description.ros import names
 from kr6_description.ros.client import call_service
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
+from kr6_kinematics import Kinematics, moveit_kinematics
 from ros_bench import SERVER_TIMEOUT_S, WARMUP_CALLS, Latency, bench_session, verdict
 
 SERVICE_CALLS = 2000
+#: In-process calls of each handler (hot and with the caches evicted).
+HANDLER_CALLS = 500
+#: Bytes walked before a "cold" handler call (this VM: L2 1 MiB per core, L3 8 MiB).
+EVICT_BYTES = 8 << 20
 ROUNDS = 10
 P50_RATIO_TARGET = 1.25
 P99_TARGET_S = 3e-3
@@ -67,6 +74,37 @@ def main() -> None:
               f"{verdict(ratio <= P50_RATIO_TARGET)}; p99 {lat.p99 * 1e3:.3f} ms (target <= "
               f"3 ms) {verdict(lat.p99 <= P99_TARGET_S)}; computing adds "
               f"{(lat.p50 - floor.p50) * 1e3:.3f} ms")
+    handler_costs()
+
+
+def handler_costs(calls: int = HANDLER_CALLS) -> None:
+    """The MoveIt handlers in-process (the same requests), median of ``calls``: hot, and
+    with :data:`EVICT_BYTES` walked before every call, as the DDS threads and the client
+    do between a server's requests (what the handler costs on the wire)."""
+    kin = Kinematics()
+    fk_req, ik_req = moveit_requests()
+    junk = np.ones(EVICT_BYTES // 8)
+    handlers = [
+        ("/" + names.MOVEIT_COMPUTE_FK, lambda: moveit_kinematics.answer(
+            moveit_kinematics.compute_fk, kin, fk_req, MoveItGetPositionFK.Response(),
+            Time())),
+        ("/" + names.MOVEIT_COMPUTE_IK, lambda: moveit_kinematics.answer(
+            moveit_kinematics.compute_ik, kin, ik_req, MoveItGetPositionIK.Response(),
+            time.monotonic())),
+    ]
+    print(f"== the handlers in-process, median of {calls} calls ==")
+    for name, handler in handlers:
+        times = {False: [], True: []}
+        for _ in range(calls):
+            for cold in (False, True):
+                if cold:
+                    junk.sum()
+                t0 = time.perf_counter()
+                handler()
+                times[cold].append(time.perf_counter() - t0)
+        hot, cold = (float(np.median(times[c])) * 1e6 for c in (False, True))
+        print(f"{name:<34} hot {hot:7.0f} us   caches evicted ({EVICT_BYTES >> 20} MB walked) "
+              f"{cold:7.0f} us")
 
 
 def interleaved_latency(session, services, calls: int) -> list[Latency]:
