@@ -151,12 +151,17 @@ static inline double wrap(const Kernel *k, double q)
     return q > k->pi ? q - k->two_pi : (q <= -k->pi ? q + k->two_pi : q);
 }
 
-/* The one value q of a joint a singularity fixes: x[0] = q, f[0] = its weighted squared
- * distance to the seed value (as in turns); returns 1. */
+/* The weighted squared distance of a joint value q to its seed value. */
+static inline double cost(double weight, double q, double seed)
+{
+    return weight * (q - seed) * (q - seed);
+}
+
+/* The one value q of a joint a singularity fixes: x[0] = q, f[0] = its cost; returns 1. */
 static int only(double q, double seed, double weight, double *x, double *f)
 {
     x[0] = q;
-    f[0] = weight * (q - seed) * (q - seed);
+    f[0] = cost(weight, q, seed);
     return 1;
 }
 
@@ -171,7 +176,7 @@ static int turns(const Kernel *k, int j, double q, double seed, double *x, doubl
         double y = cand[i];
         if (lo_t <= y && y <= hi_t) {
             x[n] = y;
-            f[n] = w * (y - seed) * (y - seed);
+            f[n] = cost(w, y, seed);
             n++;
         }
     }
@@ -179,7 +184,7 @@ static int turns(const Kernel *k, int j, double q, double seed, double *x, doubl
         for (int i = 0; i < n; i++) {
             double y = clamp(x[i], lo, hi);
             x[i] = y;
-            f[i] = w * (y - seed) * (y - seed);
+            f[i] = cost(w, y, seed);
         }
     }
     return n;

@@ -25,6 +25,8 @@ from kr6_interfaces.srv import SetJointState
 START_TIMEOUT_S = 20.0
 SETTLE_TOL_RAD = 1e-3
 HOLD_DRIFT_TOL_RAD = 2e-3
+#: Bound (s) for the 1 Hz status to show a reader matched or gone (discovery on a busy host).
+STATUS_TIMEOUT_S = 15.0
 Q_TEST = np.array([0.3, -0.6, 0.4, 0.2, 1.0, -0.3])
 
 
@@ -98,12 +100,12 @@ def test_status_counts_the_state_readers_its_writer_matched(sim):
     def readers() -> int:
         return int(sim.status.get("joint_states_subscribers", "-1"))
 
-    assert sim.ros.spin_until(lambda: readers() == 1, 5.0), sim.status
+    assert sim.ros.spin_until(lambda: readers() == 1, STATUS_TIMEOUT_S), sim.status
     second = sim.ros.node.create_subscription(JointState, names.JOINT_STATES,
                                               lambda _m: None, qos.STATE)
-    assert sim.ros.spin_until(lambda: readers() == 2, 5.0), sim.status
+    assert sim.ros.spin_until(lambda: readers() == 2, STATUS_TIMEOUT_S), sim.status
     sim.ros.node.destroy_subscription(second)
-    assert sim.ros.spin_until(lambda: readers() == 1, 5.0), sim.status
+    assert sim.ros.spin_until(lambda: readers() == 1, STATUS_TIMEOUT_S), sim.status
 
 
 def test_position_mode_reaches_the_trajectory_target(sim):
