@@ -343,7 +343,7 @@ static PyObject *Kernel_entries(Kernel *k, PyObject *const *args, Py_ssize_t nar
                 q2 = q2 < lo[1] ? lo[1] : (q2 > hi[1] ? hi[1] : q2);
                 q3 = q3 < lo[2] ? lo[2] : (q3 > hi[2] ? hi[2] : q3);
             }
-            double f23 = w[1] * (q2 - s[1]) * (q2 - s[1]) + w[2] * (q3 - s[2]) * (q3 - s[2]);
+            double f23 = cost(w[1], q2, s[1]) + cost(w[2], q3, s[2]);
             double n = sqrt(x2 * x2 + y2 * y2);
             double c2 = x2 / n, sn2 = y2 / n;
             double c23 = c2 * c3 - sn2 * sn3, s23 = sn2 * c3 + c2 * sn3;
@@ -398,7 +398,7 @@ static PyObject *Kernel_entries(Kernel *k, PyObject *const *args, Py_ssize_t nar
                         residual(k, t1k, t2, t3, t4, t5, t6, T, tool, &rt, &rr);
                         have_residual = 1;
                     }
-                    double f235 = f23 + w[4] * (q5 - s[4]) * (q5 - s[4]);
+                    double f235 = f23 + cost(w[4], q5, s[4]);
                     if (within) {
                         for (int i1 = 0; i1 < n1; i1++)
                             for (int i4 = 0; i4 < n4; i4++)
@@ -410,9 +410,8 @@ static PyObject *Kernel_entries(Kernel *k, PyObject *const *args, Py_ssize_t nar
                                         goto fail;
                                 }
                     } else {
-                        double d16 = (w[0] * (q1 - s[0]) * (q1 - s[0])
-                                      + w[3] * (q4 - s[3]) * (q4 - s[3])
-                                      + w[5] * (q6 - s[5]) * (q6 - s[5]));
+                        double d16 = (cost(w[0], q1, s[0]) + cost(w[3], q4, s[3])
+                                      + cost(w[5], q6, s[5]));
                         double q[6] = {q1, q2, q3, q4, q5, q6};
                         if (append_entry(entries, 1, sqrt(f235 + d16), b, q, rt, rr) < 0)
                             goto fail;
