@@ -6,11 +6,15 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from xml.etree import ElementTree
 
 import pytest
 from std_srvs.srv import Trigger
 
-from kr6_bringup_scripts.domain import NoFreeDomainError, lease_domain
+from kr6_bringup_scripts.domain import (LOCALHOST_PARTICIPANTS, PROFILE_VARIABLE,
+                                        RMW_LOCALHOST_PARTICIPANTS, NoFreeDomainError,
+                                        lease_domain, localhost_peers_profile,
+                                        metatraffic_port, ros_environment)
 from kr6_bringup_scripts.session import StackSession
 from kr6_description.ros.client import ClientSession, ServiceTimeoutError
 
@@ -86,3 +90,29 @@ def test_stack_session_stops_its_processes_and_releases_its_domain(tmp_path):
     assert not proc.alive() and session.processes == []
     assert _leasable(domain_id)
     assert not session.context.ok()
+
+
+def test_the_localhost_profile_lists_the_ids_the_rmw_leaves_out():
+    domain_id = 17
+    path = localhost_peers_profile(domain_id)
+    assert localhost_peers_profile(domain_id) == path           # the same file each time
+    ports = [int(e.text) for e in ElementTree.parse(path).iter()
+             if e.tag.endswith("port")]
+    assert ports == [metatraffic_port(domain_id, k)
+                     for k in range(RMW_LOCALHOST_PARTICIPANTS, LOCALHOST_PARTICIPANTS)]
+    assert metatraffic_port(0, 0) == 7410 and metatraffic_port(1, 2) == 7664  # RTPS 9.6.1.1
+    assert metatraffic_port(100, LOCALHOST_PARTICIPANTS - 1) + 1 < 32768    # not ephemeral
+
+
+def test_ros_environment_names_the_profile_unless_the_user_configured_fast_dds():
+    base = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = ros_environment(5, base)
+    assert env[PROFILE_VARIABLE] == str(localhost_peers_profile(5))
+    assert ros_environment(6, env)[PROFILE_VARIABLE] == str(localhost_peers_profile(6))
+    for own in ({PROFILE_VARIABLE: "/etc/mine.xml"}, {"FASTDDS_DEFAULT_PROFILES_FILE": "x"}):
+        assert ros_environment(5, {**base, **own}).get(PROFILE_VARIABLE) == own.get(
+            PROFILE_VARIABLE)
+    assert PROFILE_VARIABLE not in ros_environment(
+        5, {**env, "ROS_DISCOVERY_SERVER": "127.0.0.1:11811"})
+    assert PROFILE_VARIABLE not in ros_environment(
+        5, {**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
