@@ -160,7 +160,7 @@ class Cell:
                                      qos.TF_STATIC)
         ros.node.create_subscription(TFMessage, names.TF, self._on_tf, qos.TF)
         ok = ros.spin_until(lambda: self.ready() or not self.alive(), START_TIMEOUT_S)
-        assert ok and self.alive(), self.logs()
+        assert ok and self.alive(), f"not ready: {'; '.join(self.missing())}\n{self.logs()}"
 
     def _on_static(self, msg: TFMessage) -> None:
         self.static.update({t.child_frame_id: (t.header.frame_id, _transform(t))
@@ -171,10 +171,22 @@ class Cell:
                         for t in msg.transforms})
 
     def ready(self) -> bool:
-        return (all(len(s) > 10 for s in self.states.values())
-                and all(p.get_subscription_count() > 0 for p in self.goal_pubs.values())
-                and all(f"{ns.strip('/')}/tool0" in self.static and
-                        f"{ns.strip('/')}/link_6" in self.tf for ns in BASES))
+        return not self.missing()
+
+    def missing(self) -> list[str]:
+        """What this client has not yet seen of each robot (empty: the cell is ready)."""
+        missing = []
+        for ns in BASES:
+            prefix = ns.strip("/")
+            if len(self.states[ns]) <= 10:
+                missing.append(f"{ns}: {len(self.states[ns])} joint states")
+            if self.goal_pubs[ns].get_subscription_count() == 0:
+                missing.append(f"{ns}: no goal pose subscriber")
+            if f"{prefix}/tool0" not in self.static:
+                missing.append(f"{ns}: no static {prefix}/tool0")
+            if f"{prefix}/link_6" not in self.tf:
+                missing.append(f"{ns}: no /tf of {prefix}/link_6")
+        return missing
 
     def alive(self) -> bool:
         return all(p.alive() for p in self.procs.values())
