@@ -39,10 +39,12 @@ class StackSession(ClientSession):
         ``log_dir``, default the session's)."""
         return self.start_command(name, node_command(name, ros_args, args), log_dir)
 
-    def start_command(self, name: str, cmd: list[str],
-                      log_dir: Path | None = None) -> NodeProcess:
-        """Start ``cmd`` as a process named ``name`` on the session's domain."""
-        proc = NodeProcess.start(name, cmd, self.env, log_dir or self.log_dir)
+    def start_command(self, name: str, cmd: list[str], log_dir: Path | None = None,
+                      env: dict[str, str] | None = None) -> NodeProcess:
+        """Start ``cmd`` as a process named ``name`` on the session's domain (``env``:
+        another environment than :attr:`env`, e.g. a test's control)."""
+        proc = NodeProcess.start(name, cmd, self.env if env is None else env,
+                                 log_dir or self.log_dir)
         self.processes.append(proc)
         return proc
 

@@ -61,9 +61,7 @@ def test_processes_beyond_the_rmw_s_32_localhost_ids_find_each_other(ros):
 
 
 def _start(ros, name: str, role: str, topic: str, env: dict[str, str]) -> NodeProcess:
-    proc = NodeProcess.start(name, [sys.executable, str(PEER), role, topic], env, ros.log_dir)
-    ros.processes.append(proc)
-    return proc
+    return ros.start_command(name, [sys.executable, str(PEER), role, topic], env=env)
 
 
 def _watch(proc: NodeProcess, seconds: float) -> bool:
