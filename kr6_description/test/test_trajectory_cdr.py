@@ -1,14 +1,19 @@
-"""conversions.trajectory_cdr: the CDR bytes of the JointTrajectory trajectory_msg builds."""
+"""conversions.trajectory_cdr: the CDR bytes of the JointTrajectory trajectory_msg builds;
+trajectory_fields_from_cdr: the fields of the message those (and rclpy's) bytes hold."""
 
 from __future__ import annotations
+
+import struct
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from kr6_description.ros.conversions import CDR_LE_HEADER, trajectory_cdr, trajectory_msg
+from kr6_description.ros.conversions import (CDR_LE_HEADER, MessageConversionError,
+                                             trajectory_cdr, trajectory_fields,
+                                             trajectory_fields_from_cdr, trajectory_msg)
 
 SEED = 11
 JOINTS = [f"joint_a{i}" for i in range(1, 7)]
@@ -27,15 +32,21 @@ def _case(rng, n: int, joints: int):
 @pytest.mark.parametrize("frame_id", ["", "base_link", "abc"])
 @pytest.mark.parametrize("with_v, with_a", [(True, True), (True, False), (False, False)])
 def test_decodes_to_the_message_trajectory_msg_builds(joints, n, frame_id, with_v, with_a):
+    """... and trajectory_fields_from_cdr reads the fields of that message from both
+    kinds of bytes."""
     rng = np.random.default_rng(SEED + n)
     t, q, v, a = _case(rng, n, len(joints))
     args = (joints, 1234.5678901234, t, q, v if with_v else None, a if with_a else None,
             frame_id)
     data = trajectory_cdr(*args)
+    msg = trajectory_msg(*args)
     assert data[:4] == CDR_LE_HEADER
-    assert deserialize_message(data, JointTrajectory) == trajectory_msg(*args)
+    assert deserialize_message(data, JointTrajectory) == msg
     # rclpy's buffer is the same message plus slack at its end.
-    assert len(data) <= len(serialize_message(trajectory_msg(*args)))
+    rclpy_data = serialize_message(msg)
+    assert len(data) <= len(rclpy_data)
+    _fields_equal(trajectory_fields_from_cdr(data), trajectory_fields(msg))
+    _fields_equal(trajectory_fields_from_cdr(rclpy_data), trajectory_fields(msg))
 
 
 @pytest.mark.parametrize("stamp, t", [(0.0, [0.0, 0.9999999999, 1.0, 2.5]),
@@ -59,3 +70,62 @@ def test_a_long_plan_is_compact_and_reads_with_an_independent_cdr_decoder():
     np.testing.assert_array_equal(np.array([p.accelerations for p in decoded.points]), a)
     np.testing.assert_allclose([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
                                 for p in decoded.points], t, rtol=0, atol=1e-9)
+
+
+def _fields_equal(got, want) -> None:
+    """Two TrajectoryFields are the same: names, stamp, times, every array field."""
+    assert got[0] == want[0]
+    assert got[1] == want[1]
+    np.testing.assert_array_equal(got[2], want[2])
+    for (values, counts), (values_want, counts_want) in zip(got[3:], want[3:]):
+        np.testing.assert_array_equal(counts, counts_want)
+        np.testing.assert_array_equal(values, values_want)
+
+
+def _mixed_message(rng, n: int, joints: list[str], frame_id: str) -> JointTrajectory:
+    """Points whose arrays differ in length from point to point (valid CDR, not a valid
+    trajectory): every layout and alignment phase the reader must walk."""
+    msg = JointTrajectory(joint_names=joints)
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 17, 123_456_789
+    for k in range(n):
+        point = JointTrajectoryPoint()
+        for name in ("positions", "velocities", "accelerations", "effort"):
+            setattr(point, name, rng.normal(size=int(rng.integers(0, 8))).tolist())
+        point.time_from_start.sec = k
+        point.time_from_start.nanosec = int(rng.integers(0, 1_000_000_000))
+        msg.points.append(point)
+    return msg
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_cdr_fields_of_points_of_every_layout(seed):
+    rng = np.random.default_rng(SEED + seed)
+    msg = _mixed_message(rng, int(rng.integers(1, 40)), JOINTS[:int(rng.integers(1, 7))],
+                         "f" * int(rng.integers(0, 9)))
+    _fields_equal(trajectory_fields_from_cdr(serialize_message(msg)), trajectory_fields(msg))
+
+
+def test_malformed_cdr_is_a_conversion_error_never_a_crash():
+    rng = np.random.default_rng(SEED)
+    data = serialize_message(_mixed_message(rng, 5, JOINTS, "base_link"))
+    short = trajectory_cdr(JOINTS, 1.0, np.arange(3.0), np.zeros((3, 6)))
+    for cut in range(len(short)):
+        with pytest.raises(MessageConversionError):
+            trajectory_fields_from_cdr(short[:cut])
+    with pytest.raises(MessageConversionError, match="little-endian"):
+        trajectory_fields_from_cdr(b"\x00\x00" + data[2:])
+    # The point count is the last field of a trajectory without points.
+    count_at = len(trajectory_cdr(JOINTS, 1.0, np.empty(0), np.empty((0, 6)))) - 4
+    huge = bytearray(short)
+    assert huge[count_at:count_at + 4] == struct.pack("<I", 3)
+    huge[count_at:count_at + 4] = struct.pack("<I", 2**31)
+    with pytest.raises(MessageConversionError, match="truncated at points"):
+        trajectory_fields_from_cdr(bytes(huge))
+    for i in range(4, len(data)):
+        garbled = bytearray(data)
+        garbled[i] ^= 0xFF
+        try:
+            trajectory_fields_from_cdr(bytes(garbled))
+        except MessageConversionError:
+            pass

@@ -166,35 +166,41 @@ def goal_tolerances(default: SegmentTolerances, joint_names: Sequence[str],
                                                       "goal_time_tolerance"))
 
 
-def _rows(values: Sequence[Sequence[float]], k: int, what: str, required: bool,
-          order: list[int]) -> np.ndarray | None:
-    row = values[k]
-    if len(row) == 0:
-        if required:
-            raise TrajectoryRejected(INVALID_GOAL, f"points[{k}].{what}: empty")
+def _first_bad_row(values: np.ndarray, counts: np.ndarray, what: str, required: bool,
+                   n_joints: int) -> tuple[int, str] | None:
+    """(point index, problem) of the first point whose ``what`` array is not empty (when
+    not ``required``) or ``n_joints`` finite values; None if every point's is."""
+    wrong = counts != n_joints
+    if not required:
+        wrong &= counts != 0
+    bad = wrong.copy()
+    if values.shape[1] == n_joints:
+        bad |= (counts == n_joints) & ~np.isfinite(values).all(axis=1)
+    if not bad.any():
         return None
-    if len(row) != len(order):
-        raise TrajectoryRejected(INVALID_GOAL, f"points[{k}].{what}: {len(row)} values for "
-                                 f"{len(order)} joints")
-    array = np.asarray(row, dtype=float)[order]
-    if not np.isfinite(array).all():
-        raise TrajectoryRejected(INVALID_GOAL, f"points[{k}].{what}: not finite ({list(row)})")
-    return array
+    k = int(np.argmax(bad))
+    if counts[k] == 0:
+        return k, f"points[{k}].{what}: empty"
+    if wrong[k]:
+        return k, f"points[{k}].{what}: {counts[k]} values for {n_joints} joints"
+    return k, f"points[{k}].{what}: not finite ({values[k].tolist()})"
 
 
-def validate_trajectory(joint_names: Sequence[str], start: float | None,
-                        times: Sequence[float], positions: Sequence[Sequence[float]],
-                        velocities: Sequence[Sequence[float]],
-                        accelerations: Sequence[Sequence[float]],
-                        efforts: Sequence[Sequence[float]], *,
+def validate_trajectory(joint_names: Sequence[str], start: float | None, times: np.ndarray,
+                        positions: tuple[np.ndarray, np.ndarray],
+                        velocities: tuple[np.ndarray, np.ndarray],
+                        accelerations: tuple[np.ndarray, np.ndarray],
+                        efforts: tuple[np.ndarray, np.ndarray], *,
                         controller_joints: Sequence[str], q_min: np.ndarray,
                         q_max: np.ndarray, now: float,
                         allow_nonzero_velocity_at_end: bool) -> TrajectoryPoints:
     """A trajectory message's content as :class:`TrajectoryPoints`, or TrajectoryRejected.
 
     ``start`` (s, simulated clock) from the header stamp, None for a zero stamp;
-    ``times`` each point's ``time_from_start`` (s); the per-point lists as in the message
-    (joints in the order of ``joint_names``). ``now`` (s) the controller's clock.
+    ``times`` (N,) each point's ``time_from_start`` (s); each array field of the points
+    as (values (N, width), counts (N,)) (``conversions.point_arrays``; joints in the
+    order of ``joint_names``). ``now`` (s) the controller's clock. Checked for all
+    points at once; the first offending point is named.
     """
     names = list(joint_names)
     if not names:
@@ -209,11 +215,11 @@ def validate_trajectory(joint_names: Sequence[str], start: float | None,
         missing = [n for n in controller_joints if n not in names]
         raise TrajectoryRejected(INVALID_JOINTS, f"joints {missing} missing: every joint of "
                                  f"the controller must be in the trajectory")
-    n = len(times)
+    t = np.array(times, dtype=float).reshape(-1)
+    n = len(t)
     if n == 0:
         raise TrajectoryRejected(INVALID_GOAL, "empty trajectory: no points")
     order = [names.index(j) for j in controller_joints]
-    t = np.asarray(times, dtype=float)
     if not np.isfinite(t).all() or t[0] < 0.0:
         raise TrajectoryRejected(INVALID_GOAL, f"points[0].time_from_start: {t[0]} is negative")
     steps = np.diff(t)
@@ -221,22 +227,30 @@ def validate_trajectory(joint_names: Sequence[str], start: float | None,
         k = int(np.argmax(steps <= 0.0))
         raise TrajectoryRejected(INVALID_GOAL, f"time between points {k} and {k + 1} is not "
                                  f"strictly increasing ({t[k]:.9f} s, {t[k + 1]:.9f} s)")
-    q = np.empty((n, N_JOINTS))
-    v = np.zeros((n, N_JOINTS))
-    a = np.zeros((n, N_JOINTS))
-    has_v = np.zeros(n, dtype=bool)
-    has_a = np.zeros(n, dtype=bool)
-    for k in range(n):
-        if len(efforts[k]) > 0:
-            raise TrajectoryRejected(INVALID_GOAL, f"points[{k}].effort: trajectories with "
-                                     f"effort are not supported (position-controlled joints)")
-        q[k] = _rows(positions, k, "positions", True, order)
-        row = _rows(velocities, k, "velocities", False, order)
-        if row is not None:
-            v[k], has_v[k] = row, True
-        row = _rows(accelerations, k, "accelerations", False, order)
-        if row is not None:
-            a[k], has_a[k] = row, True
+    # The first offending point; within a point: effort, positions, velocities,
+    # accelerations (the order validate_trajectory_msg checks them in).
+    problems = []
+    effort_counts = np.asarray(efforts[1])
+    if (effort_counts > 0).any():
+        k = int(np.argmax(effort_counts > 0))
+        problems.append((k, f"points[{k}].effort: trajectories with effort are not "
+                            f"supported (position-controlled joints)"))
+    fields = (("positions", positions, True), ("velocities", velocities, False),
+              ("accelerations", accelerations, False))
+    arrays = []
+    for what, (values, counts), required in fields:
+        values, counts = np.asarray(values, dtype=float), np.asarray(counts)
+        bad = _first_bad_row(values, counts, what, required, len(order))
+        if bad is not None:
+            problems.append(bad)
+        arrays.append((values, counts))
+    if problems:
+        raise TrajectoryRejected(INVALID_GOAL, min(problems, key=lambda p: p[0])[1])
+    (q, _), (v, has_v), (a, has_a) = (
+        (values[:, order] if values.shape[1] else np.zeros((n, N_JOINTS)), counts > 0)
+        for values, counts in arrays)
+    v = np.where(has_v[:, None], v, 0.0)
+    a = np.where(has_a[:, None], a, 0.0)
     low, high = q < q_min, q > q_max
     if low.any() or high.any():
         k, i = np.argwhere(low | high)[0]

@@ -29,11 +29,13 @@ physics steps of a lock-step sim, Gazebo's WorldControl multi_step).
 
 Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs the
 missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast
-as possible) and ``lockstep`` (each command advances ``lockstep_steps`` physics steps,
-then publishes: the same inputs give bit-identical states; its command queues hold 1,000,
-so a burst -- a replay catching up after a host stall -- is stepped whole; the
-``/kr6/sim/step`` service advances it too). ``real_time_factor`` paces ``realtime`` at
-that many simulated seconds per wall second (settable while running).
+as possible; the physics thread takes the command topics itself between bursts, so a
+busy executor never lets simulated time run past a command) and ``lockstep`` (each
+command advances ``lockstep_steps`` physics steps, then publishes: the same inputs give
+bit-identical states; its command queues hold 1,000, so a burst -- a replay catching up
+after a host stall -- is stepped whole; the ``/kr6/sim/step`` service advances it too).
+``real_time_factor`` paces ``realtime`` at that many simulated seconds per wall second
+(settable while running).
 
 Simulated time: with ``publish_clock`` and ``use_sim_time`` true, ROS time is the
 simulated time from 0 (as in Gazebo): stamps, ``/clock`` (at ``clock_publish_rate``; lockstep:
@@ -84,6 +86,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -92,10 +95,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from kr6_description.model import default_model
 from kr6_description.ros.node_main import node_sleep, run_node, steady_clock
+from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
-from kr6_description.ros.conversions import (MessageConversionError, duration_to_seconds,
-                                             fill_trajectory_point, q_from_joint_state,
-                                             seconds_to_time, trajectory_fields,
+from kr6_description.ros.conversions import (MessageConversionError, TrajectoryFields,
+                                             duration_to_seconds, fill_trajectory_point,
+                                             q_from_joint_state, seconds_to_time,
+                                             trajectory_fields, trajectory_fields_from_cdr,
                                              vector_from_field)
 from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
 from kr6_dynamics.joint_trajectory import (INVALID_GOAL, SUCCESSFUL, Goal, SegmentTolerances,
@@ -219,10 +224,16 @@ class SimRobot(Node):
         self._jtc_state_pub = self.create_publisher(
             JointTrajectoryControllerState, names.JTC_CONTROLLER_STATE, qos.STATE)
         command_qos = qos.LOCKSTEP_COMMAND if self._clock_mode == "lockstep" else qos.COMMAND
-        self.create_subscription(Float64MultiArray, names.EFFORT_COMMAND, self._on_effort,
-                                 command_qos)
-        self.create_subscription(JointTrajectory, names.JTC_JOINT_TRAJECTORY,
-                                 self._on_trajectory, qos.COMMAND)
+        # The fast clock's physics thread takes the command topics itself
+        # (:meth:`_take_commands`); the executor, on the other clocks.
+        fast = self._clock_mode == "fast"
+        commands = NotForTheExecutor() if fast else None
+        self._effort_sub = self.create_subscription(
+            Float64MultiArray, names.EFFORT_COMMAND, self._on_effort, command_qos, raw=fast,
+            callback_group=commands)
+        self._trajectory_sub = self.create_subscription(
+            JointTrajectory, names.JTC_JOINT_TRAJECTORY, self._on_trajectory, qos.COMMAND,
+            raw=True, callback_group=commands)
         self._action = ActionServer(
             self, FollowJointTrajectory, names.JTC_FOLLOW_JOINT_TRAJECTORY,
             execute_callback=self._execute, goal_callback=lambda _g: GoalResponse.ACCEPT,
@@ -370,9 +381,10 @@ class SimRobot(Node):
                            INVALID_GOAL, "aborted: torque commands took over")
             self._lockstep_advance()
 
-    def _validate(self, msg: JointTrajectory):
-        """The controller's points for a trajectory message (TrajectoryRejected if bad)."""
-        joint_names, stamp, *fields = trajectory_fields(msg)
+    def _validate(self, fields: TrajectoryFields):
+        """The controller's points for a trajectory message's fields (TrajectoryRejected
+        if bad)."""
+        joint_names, stamp, *fields = fields
         model = self._model
         return validate_trajectory(
             joint_names, None if stamp == 0.0 else stamp - self._ros_t0, *fields,
@@ -392,11 +404,19 @@ class SimRobot(Node):
             if goal.outcome is None:
                 goal.outcome = (code, message)
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        """``topic_callback``: validate, then replace whatever runs."""
+    def _on_trajectory(self, data: bytes) -> None:
+        """``topic_callback``: validate, then replace whatever runs. The message is read
+        from its CDR bytes (:func:`trajectory_fields_from_cdr`: 0.4 ms for a window of
+        motion_server on simulated time instead of 16 ms,
+        ``bench/bench_trajectory_intake.py``)."""
         try:
+            fields = trajectory_fields_from_cdr(data)
             with self._lock:
-                self._follow(self._validate(msg), None, PREEMPTED_BY_TOPIC)
+                self._follow(self._validate(fields), None, PREEMPTED_BY_TOPIC)
+        except MessageConversionError as exc:
+            self._rejected += 1
+            self.get_logger().error(f"{names.JTC_JOINT_TRAJECTORY} refused (INVALID_GOAL): "
+                                    f"{exc}", throttle_duration_sec=1.0)
         except TrajectoryRejected as exc:
             self._rejected += 1
             self.get_logger().error(f"{names.JTC_JOINT_TRAJECTORY} refused ({exc.code}): {exc}",
@@ -426,7 +446,8 @@ class SimRobot(Node):
                 duration_to_seconds(request.goal_time_tolerance))
             goal = Goal(tolerances)
             with self._lock:
-                self._follow(self._validate(request.trajectory), goal, PREEMPTED_BY_GOAL)
+                self._follow(self._validate(trajectory_fields(request.trajectory)), goal,
+                             PREEMPTED_BY_GOAL)
         except TrajectoryRejected as exc:
             self._rejected += 1
             self.get_logger().error(f"goal refused ({exc.code}): {exc}")
@@ -633,7 +654,8 @@ class SimRobot(Node):
             # destroy_node stopped this loop; the node is going away, the loop ends quietly.
 
     def _run_fast(self) -> None:
-        """As fast as possible: one lock per publish period, messages sent in bursts."""
+        """As fast as possible: one lock per publish period, messages sent in bursts,
+        the commands that arrived taken after each burst (:meth:`_take_commands`)."""
         staged = 0
         while self._running:
             with self._lock:
@@ -647,7 +669,24 @@ class SimRobot(Node):
             if staged == FAST_PUBLISH_BURST:
                 self._publish_burst(staged)
                 staged = 0
+                self._take_commands()
         self._publish_burst(staged)
+
+    def _take_commands(self) -> None:
+        """Fast clock: the trajectories and effort commands that arrived, applied now
+        (physics thread, between two bursts: at most ``FAST_PUBLISH_BURST`` publish
+        periods of simulated time after they arrived).
+
+        Not left to the executor, which shares the GIL with this flat-out loop: now and
+        then it ran the callback hundreds of ms of wall time after DDS had delivered
+        and acknowledged the message (seconds of simulated time: in test_sim_time the
+        robot missed motion_server's windows and left the path by up to 735 mm).
+        Taken here, the simulation waits for them instead.
+        """
+        for data, _info in take_waiting(self._trajectory_sub):
+            self._on_trajectory(data)
+        for data, _info in take_waiting(self._effort_sub):
+            self._on_effort(deserialize_message(data, Float64MultiArray))
 
     def _run_realtime(self) -> None:
         """Paced by absolute wall time: one wake-up per ``wake_period`` runs its steps.
@@ -707,6 +746,7 @@ class SimRobot(Node):
         values = {
             "clock": self._clock_mode, "mode": mode,
             "sim_time": f"{self._physics.t:.6f}", "steps": str(timing.steps),
+            "wall_time": f"{time.monotonic() - timing.started_wall:.6f}",
             "real_time_factor": f"{self.real_time_factor():.6f}",
             "target_real_time_factor": (f"{self._dt / self._pacing.step_wall:.6f}"
                                         if self._clock_mode == "realtime" else "-"),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from kr6_description.model import load_model
+from kr6_description.ros.conversions import point_arrays
 from kr6_dynamics.joint_trajectory import (GOAL_TOLERANCE_VIOLATED, INVALID_GOAL,
                                            INVALID_JOINTS, OLD_HEADER_TIMESTAMP,
                                            PATH_TOLERANCE_VIOLATED, SUCCESSFUL, Goal,
@@ -27,8 +28,8 @@ def _validate(names=JOINTS, start=None, t=(1.0,), q=None, v=None, a=None, effort
     n = len(t)
     q = [[0.0] * len(names)] * n if q is None else q
     empty = [[]] * n
-    return validate_trajectory(names, start, list(t), q, empty if v is None else v,
-                               empty if a is None else a, empty if effort is None else effort,
+    return validate_trajectory(names, start, t, *(point_arrays(empty if x is None else x)
+                                                  for x in (q, v, a, effort)),
                                controller_joints=JOINTS, q_min=MODEL.q_min, q_max=MODEL.q_max,
                                now=now, allow_nonzero_velocity_at_end=allow_moving_end)
 

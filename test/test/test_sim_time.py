@@ -155,7 +155,9 @@ def test_step_service_refused_on_a_running_clock(ros):
 
 
 class _Status:
-    """/kr6/sim/status as (wall time received, values)."""
+    """/kr6/sim/status as (wall time received, values); rates from sim_robot's own
+    figures (its ``wall_time``: a status delivered late on a loaded host, by 0.2 s
+    once, does not skew them)."""
 
     def __init__(self, ros) -> None:
         self.seen: list[tuple[float, dict[str, str]]] = []
@@ -170,8 +172,9 @@ class _Status:
         start = len(self.seen) - 1
         assert ros.spin_until(lambda: self.seen[-1][0] - self.seen[start][0] >= seconds,
                               seconds * 3)
-        (w0, s0), (w1, s1) = self.seen[start], self.seen[-1]
-        return (float(s1["sim_time"]) - float(s0["sim_time"])) / (w1 - w0)
+        (_, s0), (_, s1) = self.seen[start], self.seen[-1]
+        return ((float(s1["sim_time"]) - float(s0["sim_time"]))
+                / (float(s1["wall_time"]) - float(s0["wall_time"])))
 
 
 def _set_parameter(ros, node: str, name: str, value: float) -> None:

@@ -181,18 +181,37 @@ def seconds_to_duration(seconds: float) -> Duration:
     return Duration(sec=sec, nanosec=nanosec)
 
 
-def trajectory_fields(msg: JointTrajectory) -> tuple[list[str], float, list[float],
-                                                     list, list, list, list]:
-    """A JointTrajectory's content as plain lists, for the controller's validation.
+#: CDR little-endian encapsulation header of a serialized message (rmw_fastrtps).
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+_POINT_ARRAYS = ("positions", "velocities", "accelerations", "effort")
+#: The values and counts of one array field of every point of a trajectory:
+#: ``values`` (N, width) float, row k zero beyond its ``counts[k]`` (N,) values.
+PointArrays = tuple[np.ndarray, np.ndarray]
+#: (joint names, header stamp (s; 0 = start now), time_from_start (N,) s, and the
+#: points' positions, velocities, accelerations, effort as :data:`PointArrays`).
+TrajectoryFields = tuple[list[str], float, np.ndarray, PointArrays, PointArrays,
+                         PointArrays, PointArrays]
 
-    (joint names, header stamp (s; 0 = start now), time_from_start (s) per point,
-    positions, velocities, accelerations, efforts: one sequence per point each).
-    """
+
+def point_arrays(rows: Sequence[Sequence[float]]) -> PointArrays:
+    """One array field of every point (a sequence per point) as :data:`PointArrays`."""
+    counts = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
+    width = int(counts.max(initial=0))
+    if (counts == width).all():
+        return np.array(rows, dtype=float).reshape(len(rows), width), counts
+    values = np.zeros((len(rows), width))
+    for k, row in enumerate(rows):
+        values[k, :len(row)] = row
+    return values, counts
+
+
+def trajectory_fields(msg: JointTrajectory) -> TrajectoryFields:
+    """A JointTrajectory's content as arrays, for the controller's validation."""
     points = msg.points
-    return (list(msg.joint_names), time_to_seconds(msg.header.stamp),
-            [duration_to_seconds(p.time_from_start) for p in points],
-            [p.positions for p in points], [p.velocities for p in points],
-            [p.accelerations for p in points], [p.effort for p in points])
+    t = np.fromiter((duration_to_seconds(p.time_from_start) for p in points), dtype=float,
+                    count=len(points))
+    return (list(msg.joint_names), time_to_seconds(msg.header.stamp), t,
+            *(point_arrays([getattr(p, name) for p in points]) for name in _POINT_ARRAYS))
 
 
 def _trajectory_arrays(t: np.ndarray, q: np.ndarray, v: np.ndarray | None,
@@ -222,11 +241,6 @@ def trajectory_msg(joint_names: Sequence[str], stamp: float, t: np.ndarray,
                                        time_from_start=seconds_to_duration(tk))
                   for k, tk in enumerate(t.tolist())]
     return msg
-
-
-#: CDR little-endian encapsulation header of a serialized message (rmw_fastrtps).
-CDR_LE_HEADER = b"\x00\x01\x00\x00"
-_POINT_ARRAYS = ("positions", "velocities", "accelerations", "effort")
 
 
 def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
@@ -300,6 +314,111 @@ def _point_dtype(phase: int, counts: Sequence[int]) -> tuple[np.dtype, int]:
     offset += 8
     return np.dtype({"names": names, "formats": formats, "offsets": offsets,
                      "itemsize": offset}), offset
+
+
+class _CdrReader:
+    """Reads a little-endian CDR buffer (offsets from after its encapsulation header);
+    every read is bounds-checked: a short or malformed buffer raises
+    :class:`MessageConversionError`."""
+
+    def __init__(self, data: bytes, field: str) -> None:
+        if bytes(data[:2]) != CDR_LE_HEADER[:2]:
+            raise MessageConversionError(field, f"not little-endian CDR (header "
+                                         f"{bytes(data[:4]).hex()})")
+        self.buf = memoryview(data)[len(CDR_LE_HEADER):]
+        self.pos = 0
+        self.field = field
+
+    def need(self, n: int, what: str) -> None:
+        if n < 0 or self.pos + n > len(self.buf):
+            raise MessageConversionError(self.field, f"truncated at {what} (byte {self.pos}"
+                                         f" of {len(self.buf)})")
+
+    def align(self, n: int) -> None:
+        self.pos += -self.pos % n
+
+    def u32(self, what: str, fmt: str = "<I") -> int:
+        self.align(4)
+        self.need(4, what)
+        value = struct.unpack_from(fmt, self.buf, self.pos)[0]
+        self.pos += 4
+        return value
+
+    def string(self, what: str) -> str:
+        n = self.u32(what)
+        self.need(n, what)
+        raw = bytes(self.buf[self.pos:self.pos + n])
+        if n == 0 or raw[-1] != 0:
+            raise MessageConversionError(self.field, f"{what} is not a terminated string")
+        self.pos += n
+        try:
+            return raw[:-1].decode()
+        except UnicodeDecodeError as exc:
+            raise MessageConversionError(self.field, f"{what}: {exc}") from None
+
+    def point_counts(self, k: int) -> list[int]:
+        """The array lengths of the JointTrajectoryPoint at the current offset (not
+        consumed)."""
+        start, counts = self.pos, []
+        for name in _POINT_ARRAYS:
+            n = self.u32(f"points[{k}].{name}")
+            if n:
+                self.align(8)
+                self.need(8 * n, f"points[{k}].{name}")
+                self.pos += 8 * n
+            counts.append(n)
+        self.pos = start
+        return counts
+
+
+def trajectory_fields_from_cdr(data: bytes) -> TrajectoryFields:
+    """:func:`trajectory_fields` of a serialized JointTrajectory (a raw subscription's
+    CDR bytes), read with numpy: points of one layout are one structured view of the
+    buffer (:func:`_point_dtype`, as :func:`trajectory_cdr` writes them).
+
+    A 1,550-point window of motion_server on simulated time is read and validated in
+    about 0.4 ms where the message path takes 16 ms (``bench/bench_trajectory_intake.py``):
+    at the fast sim's ~50x real time that was seconds of simulated time per window.
+    """
+    field = "joint_trajectory"
+    cdr = _CdrReader(data, field)
+    cdr.need(8, "header.stamp")
+    sec, nanosec = struct.unpack_from("<iI", cdr.buf, 0)
+    cdr.pos = 8
+    cdr.string("header.frame_id")
+    joint_names = [cdr.string(f"joint_names[{i}]")
+                   for i in range(cdr.u32("joint_names"))]
+    n = cdr.u32("points")
+    # The smallest point is 24 bytes: a count that cannot fit is malformed.
+    cdr.need(24 * n, "points")
+    runs: list[tuple[int, np.ndarray, list[int]]] = []
+    k = 0
+    while k < n:
+        cdr.align(4)
+        counts = cdr.point_counts(k)
+        dtype, size = _point_dtype(cdr.pos % 8, counts)
+        cdr.need(size, f"points[{k}]")
+        fits = (len(cdr.buf) - cdr.pos) // size
+        count = min(n - k, fits) if size % 8 == 0 else 1
+        block = np.frombuffer(cdr.buf, dtype=dtype, count=count, offset=cdr.pos)
+        same = np.ones(count, dtype=bool)
+        for name, c in zip(_POINT_ARRAYS, counts):
+            same &= block[f"{name}_n"] == c
+        run = count if same.all() else int(np.argmin(same))
+        runs.append((k, block[:run], counts))
+        cdr.pos += run * size
+        k += run
+    t = np.empty(n)
+    widths = [max((r[2][i] for r in runs), default=0) for i in range(len(_POINT_ARRAYS))]
+    arrays = [(np.zeros((n, w)), np.zeros(n, dtype=np.int64)) for w in widths]
+    for k, block, counts in runs:
+        end = k + len(block)
+        t[k:end] = block["sec"] + block["nanosec"] * 1e-9
+        for (values, lengths), name, c in zip(arrays, _POINT_ARRAYS, counts):
+            lengths[k:end] = c
+            if c:
+                values[k:end, :c] = block[name]
+    return (joint_names, sec + nanosec * 1e-9, t, *arrays)
 
 
 def path_msg(frame_id: str, stamp: float, X: np.ndarray) -> Path:
