@@ -246,11 +246,10 @@ def validate_trajectory(joint_names: Sequence[str], start: float | None, times: 
         arrays.append((values, counts))
     if problems:
         raise TrajectoryRejected(INVALID_GOAL, min(problems, key=lambda p: p[0])[1])
+    # Rows without values are zero (PointArrays), so v and a are zero where none is given.
     (q, _), (v, has_v), (a, has_a) = (
         (values[:, order] if values.shape[1] else np.zeros((n, N_JOINTS)), counts > 0)
         for values, counts in arrays)
-    v = np.where(has_v[:, None], v, 0.0)
-    a = np.where(has_a[:, None], a, 0.0)
     low, high = q < q_min, q > q_max
     if low.any() or high.any():
         k, i = np.argwhere(low | high)[0]

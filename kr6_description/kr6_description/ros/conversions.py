@@ -337,10 +337,10 @@ class _CdrReader:
     def align(self, n: int) -> None:
         self.pos += -self.pos % n
 
-    def u32(self, what: str, fmt: str = "<I") -> int:
+    def u32(self, what: str) -> int:
         self.align(4)
         self.need(4, what)
-        value = struct.unpack_from(fmt, self.buf, self.pos)[0]
+        value = struct.unpack_from("<I", self.buf, self.pos)[0]
         self.pos += 4
         return value
 
@@ -380,8 +380,7 @@ def trajectory_fields_from_cdr(data: bytes) -> TrajectoryFields:
     about 0.4 ms where the message path takes 16 ms (``bench/bench_trajectory_intake.py``):
     at the fast sim's ~50x real time that was seconds of simulated time per window.
     """
-    field = "joint_trajectory"
-    cdr = _CdrReader(data, field)
+    cdr = _CdrReader(data, "joint_trajectory")
     cdr.need(8, "header.stamp")
     sec, nanosec = struct.unpack_from("<iI", cdr.buf, 0)
     cdr.pos = 8
