@@ -77,7 +77,9 @@ def _sim_run(session, clock: str, seconds: float, integrator: str | None = None,
         spin(step_s)
     window = np.array(arrivals) if len(arrivals) > 2 else np.full((3, 2), np.nan)
     status.clear()
-    deadline = time.monotonic() + 3.0
+    # The status timer runs on sim_robot's executor, which a fast clock leaves little of
+    # the GIL: give it some seconds.
+    deadline = time.monotonic() + 10.0
     while not status and time.monotonic() < deadline:
         spin(step_s)
     proc.stop()

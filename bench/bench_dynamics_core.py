@@ -20,8 +20,12 @@ from kr6_dynamics.dynamics import Dynamics
 from kr6_dynamics.lagrange import lagrange_inverse_dynamics
 from kr6_dynamics.physics import PhysicsStepper
 from kr6_dynamics.rne import rne_inverse_dynamics
+from kr6_dynamics.servo import ServoGains
 
 FAST_PATH_TARGET_US = 5.0
+#: The C physics step (PhysicsStepper native) must be at least this much faster than the
+#: Python one (native=False) measured in the same run, for a servo step of sim_robot.
+NATIVE_SPEEDUP_TARGET = 3.0
 REPEATS = 5
 SEED = 7
 SIMULATED_STEPS = 2000
@@ -42,6 +46,10 @@ class CoreBenchmark:
     stepper_rk4_steps_per_s: float
     stepper_semi_implicit_steps_per_s: float
     stepper_contact_rk4_steps_per_s: float
+    #: One servo step (computed torque + physics, as sim_robot runs), C and Python (us),
+    #: by integrator; and the C hold step in batches of 4 (one publish period).
+    servo_step_us: dict[str, tuple[float, float]]
+    hold_batch_us: float
 
     @property
     def fast_path_passed(self) -> bool:
@@ -109,6 +117,17 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
     contact_rate = _steps_per_s(lambda: _stepper_run(contact, resting, lambda _: push),
                                 SIMULATED_STEPS)
 
+    servo_us = {}
+    gains = np.repeat([ServoGains().kp, ServoGains().kd], 6)
+    ref = np.concatenate([q, np.zeros(6)])
+    for method in ("semi_implicit_euler", "rk4"):
+        pair = [PhysicsStepper(model, method=method, q0=q, native=n) for n in (True, False)]
+        servo_us[method] = tuple(_per_call_us(
+            lambda s=s: s.servo_steps(1, ref, None, None, gains), 20_000) for s in pair)
+    batch = PhysicsStepper(model, method="semi_implicit_euler", q0=q)
+    hold_batch_us = _per_call_us(lambda: batch.servo_steps(4, ref, None, None, gains),
+                                 5_000) / 4
+
     result = CoreBenchmark(
         rne_us=rne_us, lagrange_us=lagrange_us, inverse_dynamics_us=fast_us,
         pin_rnea_us=rnea_us, forward_dynamics_us=forward_us, pin_aba_us=aba_us,
@@ -116,7 +135,8 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
         simulate_semi_implicit_steps_per_s=simulate_rates[1],
         stepper_rk4_steps_per_s=stepper_rates[0],
         stepper_semi_implicit_steps_per_s=stepper_rates[1],
-        stepper_contact_rk4_steps_per_s=contact_rate)
+        stepper_contact_rk4_steps_per_s=contact_rate, servo_step_us=servo_us,
+        hold_batch_us=hold_batch_us)
     rows = [
         ("inverse dynamics per call", None, ""),
         ("RNE written out (rne.py)", rne_us, "us"),
@@ -134,12 +154,19 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
         ("PhysicsStepper semi-implicit, gravity hold", stepper_rates[1], "steps/s"),
         ("PhysicsStepper rk4, pushed on an end stop", contact_rate,
          f"steps/s  ({contact.contact_substeps} substeps per step)"),
+        ("physics step (sim_robot: computed-torque servo + step, dt = 1 ms)", None, ""),
+        *[(f"{method}: C kernel", c_us, f"us  (Python with Pinocchio {py_us:.2f} us: "
+           f"{py_us / c_us:.1f}x)") for method, (c_us, py_us) in servo_us.items()],
+        ("semi_implicit_euler: C, holding, 4 steps a call", hold_batch_us, "us per step"),
     ]
     for label, value, unit in rows:
         report(f"{label}:" if value is None else f"  {label:<44}{value:12.2f} {unit}")
     verdict = "PASS" if result.fast_path_passed else "FAIL"
     report(f"target: fast path <= {FAST_PATH_TARGET_US:.1f} us per call: {verdict} "
            f"({fast_us:.2f} us)")
+    speedup = min(py_us / c_us for c_us, py_us in servo_us.values())
+    report(f"target: C physics step >= {NATIVE_SPEEDUP_TARGET:.0f}x the Python step: "
+           f"{'PASS' if speedup >= NATIVE_SPEEDUP_TARGET else 'FAIL'} ({speedup:.1f}x)")
     return result
 
 

@@ -1,4 +1,4 @@
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "kr6_dynamics"
 
@@ -10,8 +10,12 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
+    # sim_robot's physics step in C (ABA, RNEA, the integrators): physics.py says why.
+    ext_modules=[Extension("kr6_dynamics._physics_kernel",
+                           ["kr6_dynamics/_physics_kernel.c"],
+                           extra_compile_args=["-O2", "-fno-fast-math"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="kr6 developers",
     maintainer_email="kr6@example.com",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

@@ -29,6 +29,14 @@ within ``END_STOP_MARGIN`` (0.5 deg) for impacts at up to ``v_max`` with saturat
 (tested at 1 kHz with both integrators: at most about 0.21 deg).
 
 Same inputs give bit-identical states (no randomness, no threads).
+
+The step runs in C (:mod:`kr6_dynamics._physics_kernel`: ABA and RNEA of the chain read
+from the Pinocchio model, the integrators and stops as written here) unless the arm has
+friction, a tool wrench acts or ``native=False``; then it runs in Python with
+Pinocchio's ``aba``, the reference the kernel is tested against
+(``kr6_dynamics/test/test_physics_kernel.py``). Why: sim_robot's 1,000 steps per second
+were the largest share of the idle stack's CPU; ``bench/bench_dynamics_core.py``
+("physics step") prints one step of either in the same run.
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ import pinocchio as pin
 
 from kr6_description.model import N_JOINTS, RobotModel, Tool, default_model
 from kr6_description.pinocchio_model import build_pinocchio_model
+from kr6_dynamics._physics_kernel import Chain
 from kr6_dynamics.common import (FixedStepIntegrator, FrictionModel, InvalidDynamicsInputError,
                                  SimulationDivergedError, as_vector)
 
@@ -138,7 +147,9 @@ class PhysicsStepper:
     ``dt`` (s) and ``method`` ('rk4' or 'semi_implicit_euler') are fixed; ``gravity``
     (base_link, m/s^2, default physical), rotor inertia and friction are chosen once.
     ``saturate`` clips the commanded torque to ``model.tau_max``; ``end_stops`` turns
-    the spring-damper stops on. Not thread-safe (one scratch buffer set per instance).
+    the spring-damper stops on; ``native`` lets the C kernel step (module docstring;
+    ``native`` tells whether it does). Not thread-safe (one scratch buffer set per
+    instance).
 
     Hot path (sim_robot at 1 kHz): :meth:`step_unchecked` skips the argument checks of
     :meth:`step`; ``state_view`` and ``effort_view`` read the live state without a copy;
@@ -150,7 +161,8 @@ class PhysicsStepper:
                  dt: float = 1e-3, method: str = "rk4", gravity: np.ndarray | None = None,
                  rotor_inertia: bool = True, friction: bool = True, saturate: bool = True,
                  end_stops: bool = True, margin: float = END_STOP_MARGIN,
-                 q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
+                 q0: np.ndarray | None = None, v0: np.ndarray | None = None,
+                 native: bool = True) -> None:
         self.model = default_model() if model is None else model
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidDynamicsInputError(f"dt: expected a positive step (s), got {dt}")
@@ -165,8 +177,8 @@ class PhysicsStepper:
         self._frame_id = self._pin.getFrameId(self.model.tool_frame)
         friction_model = FrictionModel.from_model(self.model)
         self._friction = friction_model if friction and not friction_model.is_zero else None
-        self.saturate = saturate
-        self.end_stops = end_stops
+        self._saturate = bool(saturate)
+        self._end_stops = bool(end_stops)
         self.margin = float(margin)
         self.gains = end_stop_gains(self.model, rotor_inertia, margin, g, tool_obj)
         self.contact_substeps = contact_substeps(self.gains, self.model, self.dt, margin)
@@ -196,8 +208,49 @@ class PhysicsStepper:
         self._step_driven = integrator.bind(self._x, self._make_driven_accelerations())
         self._step_free = integrator.bind(self._x, self._free_accelerations)
         self._step_contact = integrator.bind(self._x, self._contact_accelerations)
+        self._kernel = (Chain(np.array(self._kernel_constants()), self._x, self._drive)
+                        if native and self._friction is None else None)
         self.reset(np.zeros(N_JOINTS) if q0 is None else q0,
                    np.zeros(N_JOINTS) if v0 is None else v0)
+
+    def _kernel_constants(self) -> list[float]:
+        """The constants of :class:`kr6_dynamics._physics_kernel.Chain`, in its order:
+        per joint the placement (R row-major, p), mass, centre of mass, rotational
+        inertia about it and armature, read from the Pinocchio model; then gravity and
+        the limits, drive and end-stop constants of this stepper."""
+        pm = self._pin
+        if [j.shortname() for j in pm.joints[1:]] != ["JointModelRZ"] * N_JOINTS or \
+                list(pm.parents[1:]) != list(range(N_JOINTS)):
+            raise InvalidDynamicsInputError("native physics: expected a serial chain of "
+                                            "six revolute joints about their z axes")
+        values: list[float] = []
+        for i in range(1, N_JOINTS + 1):
+            placement, inertia = pm.jointPlacements[i], pm.inertias[i]
+            values += placement.rotation.ravel().tolist() + placement.translation.tolist()
+            values += [inertia.mass, *inertia.lever.tolist(), *inertia.inertia.ravel().tolist()]
+            values.append(float(pm.armature[i - 1]))
+        values += pm.gravity.linear.tolist()
+        for array in (self.model.q_min, self.model.q_max, self._tau_max, self._inv_v_max,
+                      self.gains.stiffness, self.gains.damping):
+            values += np.asarray(array, dtype=float).tolist()
+        values += [SPEED_LIMIT_START, SPEED_LIMIT_FULL, float(self.contact_substeps),
+                   float(self.method == "rk4"), float(self._saturate), float(self._end_stops)]
+        return values
+
+    @property
+    def native(self) -> bool:
+        """True when steps without a tool wrench run in the C kernel."""
+        return self._kernel is not None
+
+    @property
+    def saturate(self) -> bool:
+        """Whether the commanded torque is clipped to ``model.tau_max`` (fixed)."""
+        return self._saturate
+
+    @property
+    def end_stops(self) -> bool:
+        """Whether the spring-damper end stops act (fixed)."""
+        return self._end_stops
 
     @property
     def t(self) -> float:
@@ -248,6 +301,8 @@ class PhysicsStepper:
         self._x[:N_JOINTS] = q
         self._x[N_JOINTS:] = v
         self._beyond = self._beyond_limits(self._xq)
+        if self._kernel is not None:
+            self._kernel.set_beyond(self._beyond)
         self._drive[:] = 0.0
         self._steps = 0
         self._t0 = float(t)
@@ -319,8 +374,16 @@ class PhysicsStepper:
         that is not checked. A NaN or infinity in them ends as SimulationDivergedError
         with the state unchanged, as any divergence does.
         """
+        if self._kernel is not None and tool_wrench is None:
+            self._wrench = None
+            result = self._kernel.step(tau, self.dt)
+            if result < 0:
+                self._diverged()
+            self._beyond = bool(result)
+            self._steps += 1
+            return
         drive = self._drive
-        if self.saturate:
+        if self._saturate:
             np.minimum(tau, self._tau_max, out=drive)
             np.maximum(drive, self._tau_min, out=drive)
             speed = self._speed
@@ -335,7 +398,7 @@ class PhysicsStepper:
                      else self._step_free)
         x, saved = self._x, self._x_saved
         np.copyto(saved, x)
-        if not self.end_stops:
+        if not self._end_stops:
             free_step(self.dt)
             beyond = self._beyond_limits(self._xq)
         elif self._beyond:
@@ -348,11 +411,50 @@ class PhysicsStepper:
                 beyond = self._substeps()
         if x.dot(self._zero) != 0.0:
             np.copyto(x, saved)
-            raise SimulationDivergedError(
-                f"step at t = {self.t:.6f} s: state not finite (torque or wrench too large "
-                f"for dt = {self.dt} s?)")
+            self._diverged()
         self._beyond = beyond
+        if self._kernel is not None:
+            self._kernel.set_beyond(beyond)
         self._steps += 1
+
+    def _diverged(self) -> None:
+        raise SimulationDivergedError(
+            f"step at t = {self.t:.6f} s: state not finite (torque or wrench too large "
+            f"for dt = {self.dt} s?)")
+
+    def servo_steps(self, count: int, ref_qv: np.ndarray, ref_a: np.ndarray | None,
+                    tau_ff: np.ndarray | None, gains: np.ndarray) -> None:
+        """``count`` steps under computed-torque control toward a constant reference::
+
+            tau = ID(q, v, a_ref + kp (q_ref - q) + kd (v_ref - v)) + tau_ff
+
+        with ID this stepper's own inverse dynamics (its model, gravity and rotor
+        inertia; plus the friction it simulates, compensated), N*m. ``ref_qv`` (12,)
+        [q_ref; v_ref] (rad, rad/s), ``ref_a`` (6,) rad/s^2 and ``tau_ff`` (6,) N*m (None:
+        zero), ``gains`` (12,) [kp; kd] per joint (1/s^2, 1/s), all float64 arrays the
+        caller vouches for (as :meth:`step_unchecked`). Raises SimulationDivergedError
+        at the first step that diverges (the steps before it are kept).
+        """
+        if self._kernel is not None:
+            done, result = self._kernel.servo_steps(count, ref_qv, ref_a, tau_ff, gains,
+                                                    self.dt)
+            self._steps += done
+            if result < 0:
+                self._diverged()
+            self._beyond = bool(result) if done else self._beyond
+            return
+        errors = np.empty(2 * N_JOINTS)
+        for _ in range(count):
+            np.subtract(ref_qv, self._x, out=errors)
+            errors *= gains
+            a_cmd = errors[:N_JOINTS] if ref_a is None else errors[:N_JOINTS] + ref_a
+            a_cmd = a_cmd + errors[N_JOINTS:]
+            tau = pin.rnea(self._pin, self._data, self._xq, self._x[N_JOINTS:], a_cmd)
+            if self._friction is not None:
+                tau += self._friction.torques(self._x[N_JOINTS:])
+            if tau_ff is not None:
+                tau += tau_ff
+            self.step_unchecked(tau)
 
     def _limit_speed(self, drive: np.ndarray, speed: np.ndarray) -> None:
         """The drives' speed limiter (:data:`SPEED_LIMIT_START`): overspeeding joints get

@@ -58,12 +58,11 @@ being redone in contact substeps (:mod:`kr6_dynamics.physics`, overshoot within
 gains energy, about 0.03 % of its kinetic energy per second: the method steps v, not
 the momentum M(q) v, so it is not symplectic here. Choose ``rk4`` for such studies.
 
-Hot path, about 12 us per step: the trajectory sample is one small product
-(:class:`~kr6_dynamics.joint_trajectory.TrajectorySampler`), the servo works in place on
-preallocated buffers and on read-only views of the live state
-(:meth:`SimRobot._servo_torques`), the physics step skips re-validating the node's own
-arrays (``PhysicsStepper.step_unchecked``; commands are validated when they arrive), and
-/joint_states messages are reused. In ``realtime`` the loop wakes every ``wake_period``
+Hot path: the trajectory sample is one small product
+(:class:`~kr6_dynamics.joint_trajectory.TrajectorySampler`); the computed-torque servo
+and the physics step run in C (``PhysicsStepper.servo_steps``, about 5 us per step, the
+4 steps of a publish period one call while holding), without re-validating the node's
+own arrays (commands are validated when they arrive); /joint_states messages are reused. In ``realtime`` the loop wakes every ``wake_period``
 (4 ms: one publish period, 4 steps at 1 kHz) and runs the steps since: most of the
 cost of a 1 kHz Python loop is waking up (``bench/bench_motion.py`` prints the idle CPU). In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
@@ -199,15 +198,11 @@ class SimRobot(Node):
         self._controller = TrajectoryController(
             self._joint_names, model.q_min, model.q_max, model.a_max, model.j_max, self._q0,
             self._default_tolerances(p))
-        # Controller scratch (physics thread): the state [q; v] is a live view, the PD
-        # gains act on the stacked errors [q_ref - q; v_ref - v] in one operation.
-        self._torques = self._dynamics.torque_function()
+        # The state [q; v] is a live view; the PD gains act on the stacked errors
+        # [q_ref - q; v_ref - v].
         self._state = self._physics.state_view
         self._q, self._v = self._state[:6], self._state[6:]
         self._pd_gains = np.repeat([self._gains.kp, self._gains.kd], 6)
-        self._errors = np.empty(12)
-        self._q_error, self._v_error = self._errors[:6], self._errors[6:]
-        self._a_cmd = np.empty(6)
         self._js_msg = JointState(name=self._joint_names)
         self._burst = [(JointState(name=self._joint_names), Clock())
                        for _ in range(FAST_PUBLISH_BURST)]
@@ -488,8 +483,7 @@ class SimRobot(Node):
 
     def _lockstep_advance(self) -> None:
         if self._clock_mode == "lockstep":
-            for _ in range(self._lockstep_steps):
-                self._physics_step()
+            self._physics_steps(self._lockstep_steps)
             self._publish_state()
 
     def _on_step(self, req: StepSimulation.Request,
@@ -545,56 +539,50 @@ class SimRobot(Node):
 
     # --- physics (physics thread, or executor thread in lockstep) ------------------------
     def _physics_step(self) -> None:
-        """One physics step of dt (caller holds the lock): servo, then the physics.
+        """One physics step of dt (caller holds the lock): the servo, then the physics.
 
-        The hot path of the node (see :meth:`_servo_torques`); it steps the physics with
-        ``step_unchecked``, the arrays being the node's own (commands were checked on
-        arrival).
+        The hot path of the node: computed torque toward the controller's reference
+        (``PhysicsStepper.servo_steps``, in C with the physics), or in torque mode the
+        commanded effort (``step_unchecked``: the arrays are the node's own, commands
+        were checked on arrival).
         """
         physics = self._physics
-        if self._mode == "torque":
-            if self._watchdog_on and self._watchdog.check(physics.t):
-                self._enter_hold(physics.q)
-                tau = self._hold_torques()
-            else:
-                tau = self._effort_cmd
-        elif self._controller.active:
-            tau = self._servo_torques(self._controller.reference_at(physics.t, self._state))
-        else:
-            tau = self._hold_torques()
         try:
-            physics.step_unchecked(tau)
+            if self._mode == "torque":
+                if self._watchdog_on and self._watchdog.check(physics.t):
+                    self._enter_hold(physics.q)
+                    self._hold(1)
+                else:
+                    physics.step_unchecked(self._effort_cmd)
+            elif self._controller.active:
+                ref = self._controller.reference_at(physics.t, self._state)
+                physics.servo_steps(1, ref.qv, ref.a, ref.tau_ff, self._pd_gains)
+            else:
+                self._hold(1)
         except SimulationDivergedError as exc:
-            self.get_logger().error(f"{exc}; holding", throttle_duration_sec=1.0)
-            self._enter_hold(physics.q)
+            self._diverged(exc)
         self._timing.steps += 1
 
-    def _servo_torques(self, ref) -> np.ndarray:
-        """Computed-torque control, in place on preallocated buffers::
+    def _physics_steps(self, count: int) -> None:
+        """``count`` physics steps (lock held); holding, all in one call of the kernel."""
+        if self._mode == "torque" or self._controller.active:
+            for _ in range(count):
+                self._physics_step()
+            return
+        try:
+            self._hold(count)
+        except SimulationDivergedError as exc:
+            self._diverged(exc)
+        self._timing.steps += count
 
-            tau = ID(q, v, a_ref + kp (q_ref - q) + kd (v_ref - v)) + tau_ff
+    def _hold(self, count: int) -> None:
+        """``count`` servo steps toward the hold reference (q, zero v, no feed-forward)."""
+        self._physics.servo_steps(count, self._controller.reference.qv, None, None,
+                                  self._pd_gains)
 
-        with ID the torques of :meth:`Dynamics.inverse_dynamics` (through
-        :meth:`Dynamics.torque_function`, N*m); ``ref`` a
-        :class:`~kr6_dynamics.servo.Reference` (may be the sampler's own buffer).
-        """
-        errors = self._errors
-        np.subtract(ref.qv, self._state, out=errors)
-        errors *= self._pd_gains
-        a_cmd = self._a_cmd
-        np.add(ref.a, self._q_error, out=a_cmd)
-        a_cmd += self._v_error
-        tau = self._torques(self._q, self._v, a_cmd)
-        tau += ref.tau_ff
-        return tau
-
-    def _hold_torques(self) -> np.ndarray:
-        """:meth:`_servo_torques` for the hold reference, without adding its zero a, tau_ff."""
-        errors = self._errors
-        np.subtract(self._controller.reference.qv, self._state, out=errors)
-        errors *= self._pd_gains
-        np.add(self._q_error, self._v_error, out=self._a_cmd)
-        return self._torques(self._q, self._v, self._a_cmd)
+    def _diverged(self, exc: SimulationDivergedError) -> None:
+        self.get_logger().error(f"{exc}; holding", throttle_duration_sec=1.0)
+        self._enter_hold(self._physics.q)
 
     def _fill_state(self, msg: JointState) -> Time:
         """Write the current state into ``msg`` (a reused message); returns its stamp."""
@@ -659,8 +647,7 @@ class SimRobot(Node):
         staged = 0
         while self._running:
             with self._lock:
-                for _ in range(self._publish_every):
-                    self._physics_step()
+                self._physics_steps(self._publish_every)
                 msg, clock = self._burst[staged]
                 stamp = self._fill_state(msg)
                 if self._clock_pub is not None:
@@ -719,8 +706,7 @@ class SimRobot(Node):
                 del timing.lags[:50_000]
             for _ in range(self._publishes_per_wake):
                 with self._lock:
-                    for _ in range(every):
-                        self._physics_step()
+                    self._physics_steps(every)
                     k += every
                     self._publish_state()
             if lag > OVERRUN_S:
