@@ -46,11 +46,11 @@ stays on the wall clock (1 Hz): it reports how the simulation keeps up with it.
 
 Integrator (parameter ``integrator``): ``semi_implicit_euler`` by default, ``rk4`` on
 request. Semi-implicit Euler costs one forward dynamics (ABA) per step against RK4's
-four; that is what takes ``fast`` past 50x real time at 1 kHz physics publishing at
-250 Hz (2-core development host: 61-65x with every /joint_states message delivered to
-a consumer that takes them in batches like the recorder, 48x next to a per-message
-Python callback subscriber, which itself takes only about 6,000 messages/s; RK4
-31-37x). It is first order.
+four; with the step in C ``fast`` runs at 1 kHz physics publishing at 250 Hz about
+120x real time (2-core development host, every /joint_states message delivered to a
+consumer that takes them in batches like the recorder; 75x next to a per-message
+Python callback subscriber; RK4 about 70x; ``bench/bench_dynamics.py``). It is first
+order.
 Under the servo (position and hold modes) it follows RK4 to about 1e-4 rad (0.5 Hz
 joint sweeps), and the end stops are as accurate as with RK4, a step touching a stop
 being redone in contact substeps (:mod:`kr6_dynamics.physics`, overshoot within
