@@ -133,9 +133,9 @@ def solve_ik(kin: Kinematics, X: np.ndarray, seed: np.ndarray, link: str,
         raise not_finite("the distance out of reach")
     solutions = result.solutions
     if solutions:
-        values = np.concatenate([s.q for s in solutions]).tolist()
-        values += [s.distance_to_seed for s in solutions]
-        total = sum(values)
+        # A solution's distance is the weighted sum of (q - seed)^2 over its six joints,
+        # so a NaN or infinite q shows in it: the distances alone tell if all is finite.
+        total = sum([s.distance_to_seed for s in solutions])
         if total - total != 0.0:    # NaN or infinity somewhere (or a sum overflowing)
             bad = next((s for s in solutions
                         if not (math.isfinite(s.distance_to_seed) and np.isfinite(s.q).all())),

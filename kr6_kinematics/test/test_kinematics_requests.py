@@ -161,3 +161,25 @@ def test_a_frame_prefix_names_the_base_in_requests_and_answers(kin):
     ik.pose_stamped.header.frame_id = "robot1/base_link"     # the root server's base: base_link
     error = _refused(compute_ik, kin, ik, GetPositionIK.Response())
     assert error.code == ErrorCodes.FRAME_TRANSFORM_FAILURE
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_a_non_finite_solution_is_a_failure_never_success(kin, monkeypatch, bad):
+    """A solution whose q is not finite (its distance to the seed, computed from q, is
+    then not finite either) is answered FAILURE, naming the branch."""
+    from kr6_kinematics.ik import IKResult, IKSolution
+    good = kin.inverse_kinematics(kin.forward_kinematics(np.array(Q_HOME), "flange"),
+                                  None, "flange")
+    q = np.array(good.solutions[0].q)
+    q[3] = bad
+    weights = np.ones(6)
+    broken = IKSolution(q, True, good.solutions[0].branch,
+                        float(np.sqrt(np.sum((weights * (q - np.array(Q_HOME))) ** 2))),
+                        0.0, 0.0)
+    monkeypatch.setattr(kin, "inverse_kinematics",
+                        lambda *a, **k: IKResult((broken, *good.solutions[1:]), "", 0.0, ()))
+    pose = pose_from_matrix(kin.forward_kinematics(np.array(Q_HOME), "flange"))
+    with pytest.raises(RequestError) as err:
+        compute_ik(kin, _ik_request(pose), GetPositionIK.Response())
+    assert err.value.code == ErrorCodes.FAILURE
+    assert broken.branch in str(err.value) and "not finite" in str(err.value)

@@ -8,6 +8,7 @@ node can answer with an error code and a message instead of dying.
 
 from __future__ import annotations
 
+import array
 import math
 import struct
 from typing import Sequence
@@ -27,6 +28,8 @@ N_JOINTS = 6
 #: Joint positions more than this (rad: one turn) outside the joint limits are
 #: physically absurd: the services refuse them (:func:`absurd_positions`).
 ABSURD_POSITION_MARGIN = 2.0 * math.pi
+#: Longest vector :func:`outside_bounds` checks on Python floats.
+_FLOAT_PATH_MAX = 16
 
 
 class MessageConversionError(ValueError):
@@ -63,8 +66,10 @@ def outside_bounds(values: np.ndarray, lower: np.ndarray | float, upper: np.ndar
     [-27.2, 27.2] rad/s``.
     """
     values = np.asarray(values, dtype=float)
+    if _within(values, lower, upper):
+        return ""
     outside = (values < lower) | (values > upper)
-    if not outside.any():
+    if not outside.any():               # NaN: not this check's to report
         return ""
     lower = np.broadcast_to(np.asarray(lower, dtype=float), values.shape)
     upper = np.broadcast_to(np.asarray(upper, dtype=float), values.shape)
@@ -73,10 +78,32 @@ def outside_bounds(values: np.ndarray, lower: np.ndarray | float, upper: np.ndar
             f"[{lower[i]:.6g}, {upper[i]:.6g}] {unit}")
 
 
+def _within(values: np.ndarray, lower: np.ndarray | float, upper: np.ndarray | float,
+            margin: float = 0.0) -> bool:
+    """True if ``lower - margin <= values <= upper + margin`` everywhere (False for NaN).
+
+    For a short vector (a request's field) on Python floats: a fraction of the numpy
+    comparisons' cost there (``bench/bench_moveit.py``, the handlers in-process).
+    """
+    n = values.size
+    if n <= _FLOAT_PATH_MAX:
+        lo = lower.ravel().tolist() if isinstance(lower, np.ndarray) else [lower] * n
+        hi = upper.ravel().tolist() if isinstance(upper, np.ndarray) else [upper] * n
+    if n > _FLOAT_PATH_MAX or len(lo) != n or len(hi) != n:
+        return bool(np.all((values >= np.asarray(lower) - margin)
+                           & (values <= np.asarray(upper) + margin)))
+    for x, a, b in zip(values.ravel().tolist(), lo, hi):
+        if not a - margin <= x <= b + margin:
+            return False
+    return True
+
+
 def absurd_positions(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, field: str,
                      names: Sequence[str]) -> str:
     """'' unless a joint of q (rad) lies more than :data:`ABSURD_POSITION_MARGIN` outside
     ``[q_min, q_max]``; then which (for a service's refusal)."""
+    if _within(q, q_min, q_max, ABSURD_POSITION_MARGIN):
+        return ""
     return outside_bounds(q, q_min - ABSURD_POSITION_MARGIN, q_max + ABSURD_POSITION_MARGIN,
                           field, names, "rad")
 
@@ -91,6 +118,10 @@ def q_from_joint_state(msg: JointState, joint_names: Sequence[str],
     """
     positions = list(msg.position)
     names = list(msg.name)
+    if len(positions) == len(joint_names) and names == list(joint_names):
+        total = sum(positions)
+        if total - total == 0.0:        # all finite (else the checks below say which)
+            return np.array(positions, dtype=float)
     if not names:
         if positions:
             return vector_from_field(positions, f"{field}.position", len(joint_names))
@@ -137,7 +168,9 @@ def joint_state_from_arrays(joint_names: Sequence[str], q: np.ndarray,
 def fill_joint_state(msg: JointState, joint_names: Sequence[str], q: np.ndarray) -> JointState:
     """Write names and positions q (6,) into an existing JointState (no new message)."""
     msg.name = list(joint_names)
-    msg.position = np.asarray(q, dtype=float).tolist()
+    positions = array.array("d")
+    positions.frombytes(np.ascontiguousarray(q, dtype=float).tobytes())
+    msg.position = positions
     return msg
 
 
