@@ -312,13 +312,65 @@ def segment_coefficients(T: float, q0: np.ndarray, v0: np.ndarray | None,
     return c
 
 
+#: Segments whose matrices :class:`TrajectorySampler` computes at once.
+SEGMENT_CHUNK = 32
+
+
+def segment_matrices(points: TrajectoryPoints, start: float, first: int, last: int
+                     ) -> tuple[list[float], np.ndarray]:
+    """(start times (s), (K, 6, 24) power-basis matrices) of segments ``first`` ..
+    ``last - 1`` (``first`` >= 1; segment k runs from point k - 1 to point k).
+
+    :func:`segment_coefficients` and :meth:`TrajectorySampler._enter` for many segments
+    at once: the same operations on each element, so the same numbers.
+    """
+    n = N_JOINTS
+    prev, cur = slice(first - 1, last - 1), slice(first, last)
+    t0 = start + points.t[prev]
+    T = (start + points.t[cur]) - t0
+    K = len(T)
+    q0, q1 = points.q[prev], points.q[cur]
+    v0, v1, a0, a1 = points.v[prev], points.v[cur], points.a[prev], points.a[cur]
+    has_v = points.has_v[prev] & points.has_v[cur]
+    has_a = has_v & points.has_a[prev] & points.has_a[cur]
+    still = T <= 0.0                    # zero-length segments: q1 only (below)
+    Tc = np.where(still, 1.0, T)[:, None]
+    T2 = Tc * Tc
+    c = np.zeros((K, 6, n))
+    c[:, 0] = q0
+    linear = ~has_v
+    c[linear, 1] = ((q1 - q0) / Tc)[linear]
+    cubic = has_v & ~has_a
+    c[has_v, 1] = v0[has_v]
+    c[cubic, 2] = ((-3.0 * q0 + 3.0 * q1 - 2.0 * v0 * Tc - v1 * Tc) / Tc ** 2)[cubic]
+    c[cubic, 3] = ((2.0 * q0 - 2.0 * q1 + v0 * Tc + v1 * Tc) / Tc ** 3)[cubic]
+    c[has_a, 2] = (0.5 * a0)[has_a]
+    c[has_a, 3] = ((-20.0 * q0 + 20.0 * q1 - 3.0 * a0 * T2 + a1 * T2 - 12.0 * v0 * Tc
+                    - 8.0 * v1 * Tc) / (2.0 * Tc ** 3))[has_a]
+    c[has_a, 4] = ((30.0 * q0 - 30.0 * q1 + 3.0 * a0 * T2 - 2.0 * a1 * T2 + 16.0 * v0 * Tc
+                    + 14.0 * v1 * Tc) / (2.0 * Tc ** 4))[has_a]
+    c[has_a, 5] = ((-12.0 * q0 + 12.0 * q1 - a0 * T2 + a1 * T2 - 6.0 * v0 * Tc
+                    - 6.0 * v1 * Tc) / (2.0 * Tc ** 5))[has_a]
+    matrices = np.zeros((K, 6, 4 * n))
+    for m in range(3):
+        matrices[:, :, m * n:(m + 1) * n] = _DERIVE[m] @ c
+    if still.any():
+        matrices[still] = 0.0
+        matrices[still, 0, :n] = q1[still]
+    return t0.tolist(), matrices
+
+
 class TrajectorySampler:
     """Samples one :class:`TrajectoryPoints` (``Trajectory::sample``) into a Reference.
 
     ``t_before`` (s) and ``q, v, a`` the state the trajectory starts from (the segment
     before its first point). The segment in use is converted once into a (6, 24)
     power-basis matrix, so a sample costs one (6,) @ (6, 24) product written into the
-    Reference's packed ``[q; v; a; tau_ff]``.
+    Reference's packed ``[q; v; a; tau_ff]``. Between points the matrices of
+    :data:`SEGMENT_CHUNK` segments are computed at once when the first of them is entered
+    (:func:`segment_matrices`; the same numbers as one at a time, tested): a streamed
+    window has a point every few ms, and one segment at a time cost sim_robot a quarter
+    of its per-step sampling (``bench/bench_motion.py``, the milling program's CPU).
     """
 
     def __init__(self, points: TrajectoryPoints, t_before: float, q: np.ndarray,
@@ -335,6 +387,9 @@ class TrajectorySampler:
         self._segment = -2
         self._seg_t0 = 0.0
         self.index = 0
+        self._chunk_first = 0
+        self._chunk_t0: list[float] = []
+        self._chunk = np.zeros((0, 6, 4 * N_JOINTS))
 
     @property
     def end(self) -> float:
@@ -343,6 +398,23 @@ class TrajectorySampler:
 
     def _enter(self, k: int) -> None:
         """Segment k ends at point k (k = 0: from the state before the trajectory)."""
+        if k > 0:
+            j = k - self._chunk_first
+            if not 0 <= j < len(self._chunk_t0):
+                last = min(k + SEGMENT_CHUNK, len(self.points.t))
+                self._chunk_t0, self._chunk = segment_matrices(self.points, self.start, k,
+                                                               last)
+                self._chunk_first, j = k, 0
+            self._matrix = self._chunk[j]
+            self._seg_t0 = self._chunk_t0[j]
+        else:
+            self._seg_t0, self._matrix = self.segment_matrix(0)
+        self._segment = k
+
+    def segment_matrix(self, k: int) -> tuple[float, np.ndarray]:
+        """(start time (s), (6, 24) power-basis matrix) of segment k alone: what the
+        sampler uses for segment 0 (from the state before the trajectory), and the
+        one-segment formulation :func:`segment_matrices` is tested against."""
         p = self.points
         if k == 0:
             q0, v0, a0 = self._before
@@ -359,15 +431,14 @@ class TrajectorySampler:
         v1 = p.v[k] if p.has_v[k] else None
         a1 = p.a[k] if p.has_a[k] else None
         n = N_JOINTS
-        self._matrix[:] = 0.0
+        matrix = np.zeros((6, 4 * n))
         if T <= 0.0:
-            self._matrix[0, :n] = p.q[k]
+            matrix[0, :n] = p.q[k]
         else:
             c = segment_coefficients(T, q0, v0, a0, p.q[k], v1, a1)
             for m in range(3):
-                self._matrix[:, m * n:(m + 1) * n] = _DERIVE[m] @ c
-        self._segment = k
-        self._seg_t0 = t0
+                matrix[:, m * n:(m + 1) * n] = _DERIVE[m] @ c
+        return float(t0), matrix
 
     def sample(self, t: float) -> bool:
         """Write the reference at time t into :attr:`reference`; True once past the end.

@@ -238,3 +238,29 @@ def test_queued_trajectories_each_run_from_their_start_until_the_next():
     refs, _ = _run(ctrl, 0.0, 2.0)
     assert refs[499][0] == 0.0 and refs[500][0] == pytest.approx(0.1)
     assert refs[1000][0] == pytest.approx(0.2) and refs[1500][0] == pytest.approx(0.3)
+
+
+def test_segment_matrices_equal_the_one_segment_formulation():
+    """Chunks of segments (linear, cubic, quintic, zero-length, mixed) give exactly the
+    matrices and start times of one segment at a time."""
+    from kr6_dynamics.joint_trajectory import (SEGMENT_CHUNK, TrajectoryPoints,
+                                               TrajectorySampler, segment_matrices)
+    rng = np.random.default_rng(1223)
+    for trial in range(40):
+        n = int(rng.integers(2, 3 * SEGMENT_CHUNK))
+        t = np.cumsum(rng.uniform(0.001, 0.05, n))
+        if trial % 4 == 3:
+            t[n // 2] = t[n // 2 - 1]          # a zero-length segment
+        has_v = rng.random(n) < (1.0 if trial % 3 else 0.7)
+        has_a = has_v & (rng.random(n) < (1.0 if trial % 2 else 0.6))
+        q, v, a = (rng.uniform(-1, 1, (n, 6)) for _ in range(3))
+        v[~has_v] = 0.0
+        a[~has_a] = 0.0
+        points = TrajectoryPoints(float(rng.uniform(0, 100)), t, q, v, a, has_v, has_a)
+        sampler = TrajectorySampler(points, 0.0, np.zeros(6), np.zeros(6), np.zeros(6))
+        first = int(rng.integers(1, n))
+        t0s, matrices = segment_matrices(points, sampler.start, first, n)
+        for j, k in enumerate(range(first, n)):
+            t0, matrix = sampler.segment_matrix(k)
+            assert t0s[j] == t0
+            np.testing.assert_array_equal(matrices[j], matrix)

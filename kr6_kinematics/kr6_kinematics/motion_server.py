@@ -66,6 +66,7 @@ from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
                                              path_msg, time_to_seconds, trajectory_cdr)
 from kr6_description.ros.memory import IdleRelease
+from kr6_description.robot_state import header_stamp, joint_state_names, joint_state_positions
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
 from kr6_kinematics.collision import SelfCollisionChecker
@@ -144,9 +145,14 @@ class Deviation:
     states: int = 0
 
     def add(self, data: list[bytes]) -> None:
+        """Fold in CDR /joint_states (read in place, a quarter of deserializing them)."""
         plan = self.plan
-        decoded = [deserialize_message(d, JointState) for d in data]
-        stamps = np.array([time_to_seconds(m.header.stamp) for m in decoded])
+        stamps, positions = [], []
+        for d in data:
+            sec, nanosec = header_stamp(d)
+            stamps.append(sec + nanosec * 1e-9)         # as time_to_seconds
+            positions.append(joint_state_positions(d, joint_state_names(d)[1]))
+        stamps = np.array(stamps)
         keep = np.flatnonzero((stamps >= self.stream.t0) & (stamps <= self.stream.last.tau[-1]))
         # Map the stamps before forgetting: a batch may span more than the second kept
         # (simulated time in fast mode runs seconds between two takes).
@@ -154,7 +160,7 @@ class Deviation:
         self.stream.forget_before(float(stamps.max()) - 1.0)
         if len(keep) == 0:
             return
-        q = np.array([decoded[i].position for i in keep])
+        q = np.array([positions[i] for i in keep])
         match = np.clip(np.rint(t[keep] / plan.dt).astype(int), 0, len(plan.t) - 1)
         segment = plan.segment_index[match]
         d = deviation_from_paths(plan.kinematics, plan.paths, segment, plan.blend[match], q)
