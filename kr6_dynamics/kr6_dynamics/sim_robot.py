@@ -62,9 +62,10 @@ Hot path: the trajectory sample is one small product
 (:class:`~kr6_dynamics.joint_trajectory.TrajectorySampler`); the computed-torque servo
 and the physics step run in C (``PhysicsStepper.servo_steps``, about 5 us per step, the
 4 steps of a publish period one call while holding), without re-validating the node's
-own arrays (commands are validated when they arrive); /joint_states messages are reused. In ``realtime`` the loop wakes every ``wake_period``
-(4 ms: one publish period, 4 steps at 1 kHz) and runs the steps since: most of the
-cost of a 1 kHz Python loop is waking up (``bench/bench_motion.py`` prints the idle CPU). In ``fast`` mode messages leave in bursts of
+own arrays (commands are validated when they arrive); /joint_states messages are
+reused. In ``realtime`` the loop wakes every ``wake_period`` (4 ms: one publish period,
+4 steps at 1 kHz) and runs the steps since (``bench/bench_motion.py`` prints the idle
+CPU). In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
 """
 
