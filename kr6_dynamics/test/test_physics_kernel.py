@@ -96,7 +96,8 @@ def test_torque_steps_into_a_stop_follow_the_python_step(method, saturate, end_s
         assert native._beyond == python._beyond
         beyond_seen |= native._beyond
     assert_same_state(native, python)
-    assert beyond_seen == end_stops or not end_stops
+    if end_stops:
+        assert beyond_seen, "the run never reached a stop: it did not test the contact steps"
 
 
 def test_a_wrench_or_friction_takes_the_python_step():
