@@ -35,6 +35,13 @@ from kr6_description.ros.names import normalize_namespace
 DEFAULT_TIMEOUT_S = 5.0
 #: ``./kr6 topics``: the topic and node lists count as discovered once unchanged this long.
 DISCOVERY_SETTLE_S = 1.5
+#: ``./kr6 topics`` (list): and not before this long after its start: one SPDP announcement
+#: period of Fast DDS (3 s, ``leaseDuration_announcementperiod``) plus the settle time. A
+#: new participant's first exchange with a running one is missed now and then, and the
+#: next announcement finds it; measured here: the last node of a running stack was seen
+#: 0.2 s after the client started in half of 44 runs, 1.1-3.6 s in the others, with and
+#: without a CPU hog (a 1.5 s settle alone listed one node of three in 3 runs of 15).
+DISCOVERY_ROUND_S = 4.5
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NO_ANSWER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -206,20 +213,23 @@ def _has_endpoints(node: Node, name: str, namespace: str) -> bool:
 
 def discover_topics(s: ClientSession, timeout_s: float,
                     settle_s: float = DISCOVERY_SETTLE_S,
-                    wanted: str | None = None) -> dict[str, list[str]] | None:
+                    wanted: str | None = None,
+                    round_s: float = DISCOVERY_ROUND_S) -> dict[str, list[str]] | None:
     """Topic name -> types once discovery has settled; None if no other node is seen
     within ``timeout_s``.
 
     Settled: other nodes are seen, each with its endpoints (its ``/rosout`` publisher
     at least), and neither the node list nor the topic list has changed for
-    ``settle_s`` (discovery of a running stack takes 0.1-2 s), or for as long as the
+    ``settle_s`` (discovery of a running stack takes 0.1-3.6 s), or for as long as the
     lists kept changing after the first node was seen, if longer (a loaded host
     announces endpoints over seconds); with ``wanted``, not before that topic is seen
-    either (a starved node announces its publishers after its /rosout); bounded by
+    either (a starved node announces its publishers after its /rosout); without it, not
+    before ``round_s`` after the start (:data:`DISCOVERY_ROUND_S`); bounded by
     ``timeout_s``.
     """
     own = (s.node.get_name(), s.node.get_namespace())
-    deadline = time.monotonic() + timeout_s
+    started = time.monotonic()
+    deadline = started + timeout_s
     seen: tuple = ()
     changed = time.monotonic()
     first_seen: float | None = None
@@ -234,7 +244,8 @@ def discover_topics(s: ClientSession, timeout_s: float,
             seen, changed = (others, topics), now
         complete = bool(others) and all(_has_endpoints(s.node, name, ns)
                                         for name, ns in others) and (
-            wanted is None or any(t == wanted for t, _ in topics))
+            now - started >= round_s if wanted is None
+            else any(t == wanted for t, _ in topics))
         if complete and now - changed >= max(settle_s, changed - first_seen):
             return {t: list(types) for t, types in topics}
         if now >= deadline:

@@ -61,7 +61,7 @@ def test_commands_against_running_servers_and_topics_after_discovery(ros):
     assert result.returncode == EXIT_OK, result.stderr
     assert result.stdout.startswith("flange") and "position [" in result.stdout
 
-    result, _ = ros.run_cli("topics")
+    result, _ = ros.run_cli("topics", "--timeout", "10")
     assert result.returncode == EXIT_OK, result.stderr
     listed = {line.split()[0] for line in result.stdout.splitlines()}
     assert {"/robot_description", "/rosout", "/parameter_events"} <= listed, result.stdout
