@@ -13,6 +13,13 @@
 # type hashes do not depend on which generators run; C++ nodes need a full build of
 # these packages (colcon build without this file).
 
+# Installed by copying, also under colcon's --symlink-install: ament's symlink install
+# runs one `cmake -E create_symlink` process per file (moveit_msgs: 934 files, 20 s of
+# its install on setup's critical path), and nobody edits generated files in place.
+# ament_cmake_core reads the option when it is found, just below.
+set(AMENT_CMAKE_SYMLINK_INSTALL OFF CACHE BOOL
+  "kr6: interface packages are installed by copying (compat/python_fastrtps_only.cmake)" FORCE)
+
 # Generators register themselves with ament_register_extension() when they are found;
 # find ament_cmake_core first (its config is include-guarded) and then replace the
 # macro so that the skipped ones never register.
