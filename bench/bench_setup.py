@@ -77,8 +77,8 @@ def run_generators(out: Path, env: dict[str, str]) -> tuple[dict[str, float], di
 
 def generators(scratch: Path) -> list[Measurement]:
     upstream_empy = scratch / "empy4"
-    subprocess.run([sys.executable, "-m", "uv", "pip", "install", "-q", "--no-cache",
-                    "--python", sys.executable, "--target", str(upstream_empy),
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-cache-dir",
+                    "--disable-pip-version-check", "--target", str(upstream_empy),
                     UPSTREAM_EMPY], check=True)
     base = dict(os.environ, PYTHONHASHSEED="0")
     base.pop("KR6_ROSIDL_PARSE_CACHE", None)
@@ -93,7 +93,7 @@ def generators(scratch: Path) -> list[Measurement]:
     rows = []
     for generator in GENERATORS:
         rows.append(Measurement(f"{generator} (upstream)", upstream_cpu[generator], "s CPU"))
-        rows.append(Measurement(f"  kr6 (empy 3, parse cache)", kr6_cpu[generator], "s CPU"))
+        rows.append(Measurement("  kr6 (empy 3, parse cache)", kr6_cpu[generator], "s CPU"))
     upstream_total, kr6_total = sum(upstream_cpu.values()), sum(kr6_cpu.values())
     identical = upstream_files == kr6_files
     rows += [
