@@ -17,15 +17,15 @@ baseline measured in the same run.
 from __future__ import annotations
 
 import argparse
-import json
+import importlib
 import os
-import resource
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from types import ModuleType
 
 from bench_kinematics_core import Measurement
 
@@ -33,46 +33,15 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "moveit_msgs"
 UPSTREAM_EMPY = "empy==4.2.1"
 INSTALLER = "uv==0.13.8"
-#: In build order: the type description generator first (it fills the parse cache).
-GENERATORS = {
-    "rosidl_generator_type_description": [],
-    "rosidl_generator_c": [],
-    "rosidl_typesupport_c": ["--typesupports", "rosidl_typesupport_fastrtps_c",
-                             "rosidl_typesupport_introspection_c"],
-    "rosidl_typesupport_fastrtps_c": [],
-    "rosidl_typesupport_introspection_c": [],
-    "rosidl_generator_py": ["--typesupport-impls",
-                            "rosidl_typesupport_fastrtps_c;rosidl_typesupport_introspection_c;"
-                            "rosidl_typesupport_c"],
-}
 SETUP_TARGET_S = 180.0
 
 
-def _child_cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
-
-
-def run_generators(out: Path, env: dict[str, str]) -> tuple[dict[str, float], dict[str, bytes]]:
-    """Every generator of :data:`GENERATORS` on moveit_msgs into ``out``:
-    (generator -> CPU s, relative path -> bytes of what they wrote)."""
-    build = ROOT / "build" / PACKAGE
-    cpu: dict[str, float] = {}
-    for generator, extra in GENERATORS.items():
-        arguments = json.loads((build / f"{generator}__arguments.json").read_text())
-        arguments["output_dir"] = str(out / generator)
-        arguments_file = out / f"{generator}.json"
-        arguments_file.parent.mkdir(parents=True, exist_ok=True)
-        arguments_file.write_text(json.dumps(arguments))
-        script = Path(sys.prefix) / "lib" / generator / generator
-        before = _child_cpu_s()
-        subprocess.run([sys.executable, str(script), "--generator-arguments-file",
-                        str(arguments_file), *extra], env=env, check=True,
-                       stdout=subprocess.DEVNULL)
-        cpu[generator] = _child_cpu_s() - before
-    files = {str(p.relative_to(out)): p.read_bytes()
-             for p in sorted(out.rglob("*")) if p.is_file() and p.parent != out}
-    return cpu, files
+def _generator_runs() -> ModuleType:
+    """compat/rosidl_parse_cache/generator_runs.py (imported from its directory)."""
+    directory = str(ROOT / "compat" / "rosidl_parse_cache")
+    if directory not in sys.path:
+        sys.path.insert(0, directory)
+    return importlib.import_module("generator_runs")
 
 
 def generators(scratch: Path) -> list[Measurement]:
@@ -80,18 +49,14 @@ def generators(scratch: Path) -> list[Measurement]:
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-cache-dir",
                     "--disable-pip-version-check", "--target", str(upstream_empy),
                     UPSTREAM_EMPY], check=True)
-    base = dict(os.environ, PYTHONHASHSEED="0")
-    base.pop("KR6_ROSIDL_PARSE_CACHE", None)
-    upstream_env = dict(base, PYTHONPATH=os.pathsep.join(
-        [str(upstream_empy), *filter(None, [base.get("PYTHONPATH")])]))
-    kr6_env = dict(base, KR6_ROSIDL_PARSE_CACHE=str(scratch / "parse-cache"),
-                   PYTHONPATH=os.pathsep.join(
-                       [str(ROOT / "compat" / "rosidl_parse_cache"),
-                        *filter(None, [base.get("PYTHONPATH")])]))
-    upstream_cpu, upstream_files = run_generators(scratch / "upstream", upstream_env)
-    kr6_cpu, kr6_files = run_generators(scratch / "kr6", kr6_env)
+    runs = _generator_runs()
+    build = ROOT / "build" / PACKAGE
+    upstream_cpu, upstream_files = runs.run_generators(
+        build, scratch / "upstream", runs.environment(None, first_on_path=upstream_empy))
+    kr6_cpu, kr6_files = runs.run_generators(
+        build, scratch / "kr6", runs.environment(scratch / "parse-cache"))
     rows = []
-    for generator in GENERATORS:
+    for generator in runs.GENERATORS:
         rows.append(Measurement(f"{generator} (upstream)", upstream_cpu[generator], "s CPU"))
         rows.append(Measurement("  kr6 (empy 3, parse cache)", kr6_cpu[generator], "s CPU"))
     upstream_total, kr6_total = sum(upstream_cpu.values()), sum(kr6_cpu.values())

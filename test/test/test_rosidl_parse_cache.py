@@ -9,61 +9,49 @@ the hash seed: every run here uses the same ``PYTHONHASHSEED``.
 
 from __future__ import annotations
 
+import importlib
 import json
-import os
-import pickle
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CACHE_MODULE_DIR = ROOT / "compat" / "rosidl_parse_cache"
 PACKAGE = "object_recognition_msgs"
 BUILD = ROOT / "build" / PACKAGE
-#: Generators that parse the package's IDL files, with their extra arguments.
-GENERATORS = {
-    "rosidl_generator_c": [],
-    "rosidl_typesupport_fastrtps_c": [],
-    "rosidl_generator_py": ["--typesupport-impls",
-                            "rosidl_typesupport_fastrtps_c;rosidl_typesupport_introspection_c;"
-                            "rosidl_typesupport_c"],
-}
-CACHE_VARIABLE = "KR6_ROSIDL_PARSE_CACHE"
+#: The generators compared here: every one that writes C or Python.
+COMPARED = ("rosidl_generator_c", "rosidl_typesupport_fastrtps_c", "rosidl_generator_py")
 
 
-def _environment(cache_dir: Path | None) -> dict[str, str]:
-    env = dict(os.environ, PYTHONHASHSEED="0")
-    env.pop(CACHE_VARIABLE, None)
-    if cache_dir is not None:
-        env["PYTHONPATH"] = os.pathsep.join(
-            [str(CACHE_MODULE_DIR), *filter(None, [env.get("PYTHONPATH")])])
-        env[CACHE_VARIABLE] = str(cache_dir)
-    return env
+def _import(name: str) -> ModuleType:
+    """A module of compat/rosidl_parse_cache (the directory on ``sys.path`` meanwhile)."""
+    sys.path.insert(0, str(CACHE_MODULE_DIR))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(CACHE_MODULE_DIR))
 
 
-def _generate(out: Path, cache_dir: Path | None) -> dict[str, bytes]:
-    """Run every generator of :data:`GENERATORS` into ``out``; relative path -> bytes."""
-    for generator, extra in GENERATORS.items():
-        arguments = json.loads((BUILD / f"{generator}__arguments.json").read_text())
-        arguments["output_dir"] = str(out / generator)
-        arguments_file = out / f"{generator}.json"
-        arguments_file.parent.mkdir(parents=True, exist_ok=True)
-        arguments_file.write_text(json.dumps(arguments))
-        script = Path(sys.prefix) / "lib" / generator / generator
-        result = subprocess.run([sys.executable, str(script), "--generator-arguments-file",
-                                 str(arguments_file), *extra], env=_environment(cache_dir),
-                                capture_output=True, text=True, timeout=300)
-        assert result.returncode == 0, result.stderr
-    return {str(p.relative_to(out)): p.read_bytes()
-            for p in sorted(out.rglob("*")) if p.is_file() and p.parent != out}
+@pytest.fixture(scope="module")
+def runs() -> ModuleType:
+    return _import("generator_runs")
 
 
-def test_generated_files_are_identical_with_the_cache(tmp_path):
-    plain = _generate(tmp_path / "plain", None)
+def _generate(runs: ModuleType, out: Path, cache_dir: Path | None) -> dict[str, bytes]:
+    """The files the :data:`COMPARED` generators write into ``out``: path -> bytes."""
+    generators = {name: runs.GENERATORS[name] for name in COMPARED}
+    return runs.run_generators(BUILD, out, runs.environment(cache_dir), generators)[1]
+
+
+def test_generated_files_are_identical_with_the_cache(runs, tmp_path):
+    plain = _generate(runs, tmp_path / "plain", None)
     cache_dir = tmp_path / "cache"
-    filled = _generate(tmp_path / "filling", cache_dir)
+    filled = _generate(runs, tmp_path / "filling", cache_dir)
     entries = sorted(cache_dir.iterdir())
-    hit = _generate(tmp_path / "hit", cache_dir)
+    hit = _generate(runs, tmp_path / "hit", cache_dir)
 
     assert len(plain) > 50, sorted(plain)
     assert filled == plain
@@ -89,11 +77,7 @@ def _tree(obj: object) -> object:
 
 
 def test_a_cached_parse_is_the_parse(tmp_path):
-    sys.path.insert(0, str(CACHE_MODULE_DIR))
-    try:
-        import sitecustomize as parse_cache
-    finally:
-        sys.path.remove(str(CACHE_MODULE_DIR))
+    parse_cache = _import("sitecustomize")
     from rosidl_parser import parser
 
     texts = [p.read_text(encoding="utf-8")
@@ -107,13 +91,13 @@ def test_a_cached_parse_is_the_parse(tmp_path):
     assert not list(tmp_path.glob(".*"))                # no scratch file left behind
 
 
-def test_inert_without_its_variable(tmp_path):
+def test_inert_without_its_variable(runs, tmp_path):
     probe = ("import rosidl_parser.parser as p; "
              "print(hasattr(p.parse_idl_string, '__wrapped__'))")
-    env = _environment(tmp_path)
+    env = runs.environment(tmp_path)
     on = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
                         text=True, timeout=60)
-    del env[CACHE_VARIABLE]
+    del env[runs.CACHE_VARIABLE]
     off = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
                          text=True, timeout=60)
     assert (on.stdout.strip(), off.stdout.strip()) == ("True", "False"), (on, off)
