@@ -210,12 +210,19 @@ def test_the_services_follow_a_namespace_and_a_remap(ros):
     kr6 = ros.node.create_client(Kr6GetPositionIK, "/twin/kr6/compute_ik")
     for client in (ik, fk, kr6):
         ros.wait_for_service(client, proc)
-    assert ros.spin_until(lambda: ("kinematics_server", "/twin") in
-                          ros.node.get_node_names_and_namespaces(), CALL_TIMEOUT_S)
-    served = {name for name, _ in ros.node.get_service_names_and_types_by_node(
-        "kinematics_server", "/twin")}
-    assert {"/twin/compute_ik", "/twin/fk", "/twin/kr6/compute_fk",
-            "/twin/kr6/compute_ik"} <= served
+    want = {"/twin/compute_ik", "/twin/fk", "/twin/kr6/compute_fk", "/twin/kr6/compute_ik"}
+
+    def services() -> set[str]:
+        """The node's services as the graph has them so far: a node's endpoints come by
+        its participant's ``ros_discovery_info``, which may lag the endpoints' own
+        discovery (one of them missing while all are matched)."""
+        if ("kinematics_server", "/twin") not in ros.node.get_node_names_and_namespaces():
+            return set()
+        return {name for name, _ in ros.node.get_service_names_and_types_by_node(
+            "kinematics_server", "/twin")}
+    ros.spin_until(lambda: want <= services(), CALL_TIMEOUT_S)
+    served = services()
+    assert want <= served
     assert not served & {"/compute_ik", "/compute_fk", "/twin/compute_fk", "/kr6/compute_fk"}
     client = MoveItClient.__new__(MoveItClient)
     client.ros, client.fk_client, client.ik_client = ros, fk, ik
