@@ -7,6 +7,11 @@ running (motion_server with the program's tool):
 * CPU of every node and of the whole stack, the robot holding still (target <= 8 % of
   one core in all), and during the thesis's milling program (target <= 20 %); a bare
   rclpy node idling in the same run is the baseline;
+* before the stack starts, the floor of its idle data path (``--idle-seconds``): a bare
+  publisher of a JointState at 250 Hz (``bare_publisher.py``: sim_robot's wake-ups,
+  writer QoS and message, nothing else) with the stack's two receivers of /joint_states
+  as bare subscribers (robot_state_publisher's woken thread, motion_server's untaken
+  subscription), on a topic of its own; the idle stack is printed as a multiple of it;
 * goal pose -> first window of its motion on ``joint_trajectory_controller/
   joint_trajectory`` (p50), and the windows' period (DDS source time);
 * the milling program on the simulated robot: max deviation of the simulated tool0 from
@@ -42,6 +47,10 @@ IDLE_CPU_TARGET = 0.08
 PROGRAM_CPU_TARGET = 0.20
 PATH_DEVIATION_TARGET_M = 0.2e-3
 PHYSICS_DT = 1e-3
+READY_TIMEOUT_S = 30.0
+#: After the floor's processes are up: discovery and matching done, the stream steady.
+FLOOR_SETTLE_S = 3.0
+FLOOR_TOPIC = "/kr6_bench/joint_states"
 
 
 def stamp_s(msg) -> float:
@@ -67,6 +76,41 @@ def print_cpu(label: str, shares: dict[str, float], baseline: str, target: float
     return stack
 
 
+def idle_floor(session, seconds: float) -> float:
+    """CPU (fraction of one core) of the idle stack's /joint_states path with nothing
+    but sending and receiving: a bare publisher at 250 Hz and bare subscribers in the
+    stack's two receiving ways (processes stopped again afterwards)."""
+    parts = {
+        "publisher (as sim_robot)": ("bare_publisher", [FLOOR_TOPIC]),
+        "woken subscriber (as robot_state_publisher)": ("bare_subscriber",
+                                                        ["--threaded", FLOOR_TOPIC]),
+        "untaken subscriber (as motion_server)": ("bare_subscriber", ["--untaken", FLOOR_TOPIC]),
+    }
+    procs = {label: session.start_script(script, args) for label, (script, args) in
+             parts.items()}
+    try:
+        for proc in procs.values():
+            proc.wait_for_log("publishing" if proc.name == "bare_publisher" else "subscribed",
+                              timeout_s=READY_TIMEOUT_S)
+        node = session.node
+        if not spin_until(session.executor, lambda: node.count_publishers(FLOOR_TOPIC) == 1
+                          and node.count_subscribers(FLOOR_TOPIC) == 2, READY_TIMEOUT_S):
+            raise SystemExit(f"the floor's processes did not find each other on "
+                             f"{FLOOR_TOPIC}")
+        spin_until(session.executor, lambda: False, FLOOR_SETTLE_S)
+        shares = cpu_shares(procs, lambda s: spin_until(session.executor, lambda: False, s),
+                            seconds)
+    finally:
+        for proc in procs.values():
+            proc.stop()
+            session.processes.remove(proc)
+    floor = sum(shares.values())
+    print("floor: " + ", ".join(f"{n} {v * 100:.1f} %" for n, v in shares.items()))
+    print(f"floor: in all {floor * 100:.1f} % of one core (the idle stack's target "
+          f"{IDLE_CPU_TARGET * 100:.0f} %)")
+    return floor
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--idle-seconds", type=float, default=30.0)
@@ -76,6 +120,8 @@ def main() -> None:
     program = load_program()
     with bench_session() as session:
         node, executor = session.node, session.executor
+        print(f"\n== the floor of the idle stack's data path ({args.idle_seconds:.0f} s) ==")
+        floor = idle_floor(session, args.idle_seconds)
         procs = {n: session.start(n, ["-p", f"tool:={program.tool}"]
                                        if n in ("motion_server", "robot_state_publisher")
                                        else None) for n in STACK}
@@ -105,8 +151,10 @@ def main() -> None:
         print(f"\n== CPU, the robot holding still ({args.idle_seconds:.0f} s; this client "
               f"does not subscribe to /joint_states meanwhile) ==")
         spin(2.0)
-        print_cpu("idle", cpu_shares(procs, spin, args.idle_seconds), "bare rclpy node",
-                  IDLE_CPU_TARGET)
+        idle = print_cpu("idle", cpu_shares(procs, spin, args.idle_seconds),
+                         "bare rclpy node", IDLE_CPU_TARGET)
+        print(f"idle: whole stack {idle / floor:.2f}x the floor of its data path "
+              f"({floor * 100:.1f} %)")
         node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
         spin_until(executor, lambda: len(states) > 10, 10.0)
 
