@@ -23,6 +23,7 @@ running (motion_server with the program's tool):
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -43,6 +44,8 @@ from kr6_kinematics.program import load_program
 from ros_bench import bench_session, cpu_seconds, verdict
 
 GOALS = 20
+#: A goal pose whose first window has not come by then counts as lost (inf).
+GOAL_WINDOW_TIMEOUT_S = 2.0
 IDLE_CPU_TARGET = 0.08
 PROGRAM_CPU_TARGET = 0.20
 PATH_DEVIATION_TARGET_M = 0.2e-3
@@ -172,12 +175,16 @@ def main() -> None:
             windows.clear()
             sent = time.time()
             goal_pub.publish(msg)
-            if spin_until(executor, lambda: bool(windows), 1.0):
+            if spin_until(executor, lambda: bool(windows), GOAL_WINDOW_TIMEOUT_S):
                 latencies.append(windows[0][0] - sent)
+            else:
+                latencies.append(math.inf)
         lat = np.array(latencies)
         print(f"goal pose -> first window at a subscriber: p50 {np.median(lat) * 1e3:.2f} ms, "
-              f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms over {len(lat)} goals "
-              f"(target p50 <= 10 ms) {verdict(np.median(lat) <= 0.010)}")
+              f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms over {len(lat)} goals, "
+              f"{np.isinf(lat).sum()} without a window within {GOAL_WINDOW_TIMEOUT_S:.0f} s "
+              f"(target p50 <= 10 ms) {verdict(np.median(lat) <= 0.010)}; the first goal "
+              f"(motion_server's first plan) {lat[0] * 1e3:.2f} ms")
         spin_until(executor, lambda: time.time() - windows[-1][0] > 0.5
                    and np.abs(states[-1].velocity).max() < 1e-3, 10.0)
 

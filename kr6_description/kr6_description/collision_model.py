@@ -123,10 +123,13 @@ class _PairProof:
         self.evaluations = 0
 
     def distance(self, centre: np.ndarray) -> float:
+        """Least distance (m) of the two links at joint values ``centre``
+        (``computeDistances`` returns the index of the closest geometry pair)."""
         self.evaluations += 1
         self.q[self.index] = centre
-        pin.computeDistances(self.model, self.data, self.geometry, self.geometry_data, self.q)
-        return min(r.min_distance for r in self.geometry_data.distanceResults)
+        closest = pin.computeDistances(self.model, self.data, self.geometry,
+                                       self.geometry_data, self.q)
+        return self.geometry_data.distanceResults[closest].min_distance
 
     def never_collides(self) -> bool:
         """True if proven apart by NEVER_CLEARANCE everywhere; False if a collision was
@@ -190,7 +193,9 @@ def collision_model(model: RobotModel | None = None, tool: str | Tool | None = N
                     ) -> CollisionModel:
     """The collision model of ``model`` (default the shipped one) carrying ``tool``.
 
-    The pair analysis takes a few tenths of a second; its result is kept per model
-    object and tool for the life of the process (models are immutable).
+    The pair analysis takes a few tenths of a second (0.36 s with the milling spindle);
+    its result is kept per model object and tool for the life of the process (models are
+    immutable). The nodes that check collisions (kinematics_server, motion_server) build it
+    in their constructor, not at their first request.
     """
     return _COLLISION_MODELS.get(default_model() if model is None else model, tool)

@@ -216,7 +216,10 @@ class MotionServer(Node):
         self._base_frame = declare_frame_prefix(self) + self._kin.model.base_frame
         self._planner = MotionPlanner(self._kin, dt=1.0 / rate)
         self._planners = {self._kin.tool.name: self._planner}
-        self._checkers: dict[str, SelfCollisionChecker] = {}
+        # The default tool's self-collision model is built now (0.1-0.4 s), not by the
+        # first goal; other tools' when a program first uses them.
+        self._checkers: dict[str, SelfCollisionChecker] = {
+            self._kin.tool.name: self._kin.collision_checker}
         self._joint_names = list(self._kin.model.joint_names)
         self._active: Active | None = None
         self._latest: tuple[float, bytes] | None = None
