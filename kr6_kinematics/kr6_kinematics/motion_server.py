@@ -521,15 +521,19 @@ class MotionServer(Node):
             self._release_memory()
 
     def _release_memory(self, after: object | None = None) -> None:
-        """Give freed memory back to the system (``bench/bench_memory.py``): now, or
-        once ``after`` (an ended goal: its request, a 5,000-segment program is 7 MB of
-        Python objects, is freed when the action server drops it) is gone; never while a
-        motion streams (a window would be late), then when it has ended."""
+        """Give freed memory back to the system (``bench/bench_memory.py``) at the next
+        poll (DROPPED_POLL_S), or once ``after`` (an ended goal: its request, a
+        5,000-segment program is 7 MB of Python objects, is freed when the action server
+        drops it) is gone; never while a motion streams (a window would be late), then
+        when it has ended. Never in the callback that asks: a release takes 20-90 ms
+        (gc of the whole heap), which the goal's result or a goal pose's first window
+        would wait for."""
         if after is None:
             self._memory.soon()
         else:
             self._memory.after(after)
-        self._poll_memory()
+        if self._memory_timer.is_canceled():
+            self._memory_timer.reset()
 
     def _poll_memory(self) -> None:
         """Timer (steady, DROPPED_POLL_S) while a release is pending."""

@@ -1,5 +1,6 @@
 """motion_server gives freed memory back between motions only (a release mid-motion made
-a streamed window late: gc and malloc_trim take tens of ms on a large heap)."""
+a streamed window late: gc and malloc_trim take tens of ms on a large heap), and from its
+poll timer, not in the callback that ended a motion (the goal's result would wait)."""
 
 from __future__ import annotations
 
@@ -56,7 +57,10 @@ def test_a_goal_preempted_by_a_goal_pose_is_released_after_that_motion_ends():
     assert released == [1, 1] and node._memory_timer.canceled
 
 
-def test_between_motions_a_dead_plan_is_released_at_once():
+def test_between_motions_a_dead_plan_is_released_at_the_next_poll_not_by_the_caller():
     node, released = _server(active=None)
-    MotionServer._release_memory(node)
+    MotionServer._release_memory(node)                  # a goal's result waits for this
+    assert released == [], "released in the callback that ended the motion"
+    assert not node._memory_timer.canceled, "no poll to release it"
+    node._poll_memory()
     assert released == [1] and node._memory_timer.canceled
