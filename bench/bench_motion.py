@@ -5,8 +5,10 @@ segment, ruckig's own calculate as the baseline), then with the stack of ``./kr6
 running (motion_server with the program's tool):
 
 * CPU of every node and of the whole stack, the robot holding still (target <= 8 % of
-  one core in all), and during the thesis's milling program (target <= 20 %); a bare
-  rclpy node idling in the same run is the baseline;
+  one core in all) with no one reading /tf, then with this client subscribed to /tf (kept
+  for the rest: robot_state_publisher computes /tf only for a reader), and during the
+  thesis's milling program (target <= 20 %); a bare rclpy node idling in the same run is
+  the baseline;
 * before the stack starts, the floor of its idle data path (``--idle-seconds``): a bare
   publisher of a JointState at 250 Hz (``bare_publisher.py``: sim_robot's wake-ups,
   writer QoS and message, nothing else) with the stack's two receivers of /joint_states
@@ -30,6 +32,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory
 
 from bench_motion_core import run_core
@@ -157,7 +160,19 @@ def main() -> None:
         idle = print_cpu("idle", cpu_shares(procs, spin, args.idle_seconds),
                          "bare rclpy node", IDLE_CPU_TARGET)
         print(f"idle: whole stack {idle / floor:.2f}x the floor of its data path "
-              f"({floor * 100:.1f} %)")
+              f"({floor * 100:.1f} %); no one subscribes to {names.TF}")
+        tf_seen = [0]
+
+        def count_tf(_data: bytes) -> None:
+            tf_seen[0] += 1
+        node.create_subscription(TFMessage, names.TF, count_tf, qos.TF, raw=True)
+        if not spin_until(executor, lambda: tf_seen[0] > 10, READY_TIMEOUT_S):
+            raise SystemExit(f"no {names.TF} from robot_state_publisher")
+        print(f"\n== CPU, holding still, {names.TF} subscribed by this client (as a tf2 "
+              f"listener or a viewer would; kept for the rest of the bench) ==")
+        spin(2.0)
+        print_cpu(f"idle, {names.TF} read", cpu_shares(procs, spin, args.idle_seconds),
+                  "bare rclpy node", IDLE_CPU_TARGET)
         node.create_subscription(JointState, names.JOINT_STATES, states.append, qos.STATE)
         spin_until(executor, lambda: len(states) > 10, 10.0)
 

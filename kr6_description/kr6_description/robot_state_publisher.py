@@ -29,7 +29,9 @@ of ``/joint_states`` as upstream (``qos_overrides./joint_states.subscription.*``
 ``/joint_states`` is taken as CDR bytes by a thread of its own and ``/tf`` written as
 CDR bytes (:mod:`kr6_description.robot_state`); kr6's own parameter ``batch_period``
 bounds that thread's wake-ups (what a Python node pays most for at 250 Hz): joint states
-that arrive within one period are published together, each as its own /tf.
+that arrive within one period are published together, each as its own /tf. While no
+subscription matches ``/tf`` (the writer's matched count), no transform is computed:
+``/tf`` is volatile, so no reader, present or late, can tell.
 """
 
 from __future__ import annotations
@@ -107,6 +109,7 @@ class RobotStatePublisher(Node):
         self._description_pub.publish(String(data=urdf))
         self._static_pub.publish(self.core.static_message(self.get_clock().now().nanoseconds))
         self._warned_unstamped = False
+        self._unheard = 0
         self._joint_states = RawSubscriptionThread(
             self, JointState, names.JOINT_STATES, self._on_joint_state, qos.STATE_CONSUMER,
             name="joint-states",
@@ -126,6 +129,12 @@ class RobotStatePublisher(Node):
             f"{self._joint_states.subscription.topic_name}")
 
     def _on_joint_state(self, data: bytes) -> None:
+        if self._tf_pub.get_subscription_count() == 0:
+            # Nobody reads /tf: a volatile writer would deliver this to no one, a reader
+            # that matches later gets the next one either way. Not computed (idle,
+            # 2-3 % of a core at 250 Hz: ``./kr6 bench motion``).
+            self._unheard += 1
+            return
         tf = self.core.tf_from_joint_state(data)
         if tf is not None:
             self._tf_pub.publish(tf)
@@ -139,7 +148,8 @@ class RobotStatePublisher(Node):
         self._joint_states.stop()
         counts = self.core.counts
         self.get_logger().info(
-            f"{counts.published} {names.TF} messages; not published: {counts.throttled} "
+            f"{counts.published} {names.TF} messages; not published: {self._unheard} while "
+            f"no one subscribed, {counts.throttled} "
             f"throttled, {counts.unstamped} unstamped, {counts.invalid} invalid, "
             f"{counts.no_known_joint} without a known joint, "
             f"{self._joint_states.errors} malformed")

@@ -1,9 +1,11 @@
-"""Unit tests of robot_state_publisher's pure core: URDF joints, CDR in, CDR out."""
+"""Unit tests of robot_state_publisher's pure core (URDF joints, CDR in, CDR out) and of
+the node's gate: /tf computed only while a reader matches."""
 
 from __future__ import annotations
 
 import math
 import struct
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from kr6_description.poses import (pose_from_position_quaternion, quaternion_fro
                                    rotation_from_rpy)
 from kr6_description.robot_state import (RobotStateCore, RobotStateError, joint_state_names,
                                          joint_state_positions, urdf_joints, urdf_root_link)
+from kr6_description.robot_state_publisher import RobotStatePublisher
 from kr6_description.urdf import generate_urdf
 
 FRAME_TOL = 1e-12
@@ -251,3 +254,37 @@ def test_bad_parameters_are_refused():
             RobotStateCore(urdf, publish_frequency=frequency)
     with pytest.raises(RobotStateError, match="empty"):
         RobotStateCore("  ")
+
+
+class _TfPublisher:
+    """The part of the node's /tf publisher the gate uses: matched readers, sent bytes."""
+
+    def __init__(self) -> None:
+        self.readers = 0
+        self.sent: list[bytes] = []
+
+    def get_subscription_count(self) -> int:
+        return self.readers
+
+    def publish(self, data: bytes) -> None:
+        self.sent.append(data)
+
+
+def test_no_tf_is_computed_while_no_reader_matches_then_each_is_the_cores():
+    model = default_model()
+    urdf = generate_urdf(model)
+    tf_pub = _TfPublisher()
+    node = SimpleNamespace(_tf_pub=tf_pub, core=RobotStateCore(urdf), _unheard=0,
+                           _warned_unstamped=False)
+    rng = np.random.default_rng(SEED)
+    states = [joint_state(model.joint_names, rng.uniform(model.q_min, model.q_max),
+                          10**9 + k * 4 * MS) for k in range(10)]
+    for data in states[:4]:
+        RobotStatePublisher._on_joint_state(node, data)
+    assert tf_pub.sent == [] and node._unheard == 4 and node.core.counts.published == 0
+    tf_pub.readers = 1
+    for data in states[4:]:
+        RobotStatePublisher._on_joint_state(node, data)
+    reference = RobotStateCore(urdf)
+    assert tf_pub.sent == [reference.tf_from_joint_state(d) for d in states[4:]]
+    assert node._unheard == 4 and node.core.counts.published == 6

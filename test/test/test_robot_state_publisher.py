@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import re
+import time
+
 import numpy as np
 import pinocchio as pin
 from sensor_msgs.msg import JointState
@@ -19,6 +22,9 @@ RECEIVE_TIMEOUT_S = 20.0
 FRAME_TOL = 1e-12
 SEED = 11
 SENT = 500
+#: Joint states sent before anyone subscribes to /tf, and after.
+UNHEARD = 50
+LATE_SENT = 100
 SIM_RUN_S = 3.0
 TOOL = "milling_spindle"
 
@@ -161,6 +167,57 @@ def test_sim_robot_run_has_a_tf_per_joint_state(ros):
     for msg in run[::10]:
         q = np.array([msg.position[list(msg.name).index(n)] for n in model.joint_names])
         _check_fk(tf, _stamp_ns(msg.header), q)
+
+
+def _stamped_state(k: int, q: np.ndarray) -> JointState:
+    """The k-th joint state of a 250 Hz stream (stamps from 2000 s)."""
+    msg = JointState(name=list(default_model().joint_names), position=q.tolist())
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 2000 + k // 250, (k % 250) * 4_000_000
+    return msg
+
+
+def test_a_late_tf_reader_gets_every_joint_state_from_then_on(ros):
+    """/tf is volatile: while no reader matches, robot_state_publisher computes nothing
+    (``kr6_description/test/test_robot_state.py``; its exit log counts those joint
+    states); a reader that comes late gets a /tf for every joint state from then on, equal
+    to FK, and no joint state is lost on either path."""
+    model = default_model()
+    proc = ros.start("robot_state_publisher", ros_args=["-p", f"tool:={TOOL}"])
+    pub = ros.node.create_publisher(JointState, names.JOINT_STATES, qos.STATE_CONSUMER)
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0 or not proc.alive(),
+                          RECEIVE_TIMEOUT_S), proc.tail()
+    total = 0
+    for total in range(1, UNHEARD + 1):
+        pub.publish(_stamped_state(total, np.zeros(6)))
+        ros.spin_for(0.002)
+    tf = TfListener(ros)
+    deadline = time.monotonic() + RECEIVE_TIMEOUT_S
+    while not tf.tf:                       # until the reader has matched on both sides
+        assert time.monotonic() < deadline and proc.alive(), f"no /tf\n{proc.tail()}"
+        total += 1
+        pub.publish(_stamped_state(total, np.zeros(6)))
+        ros.spin_until(lambda: bool(tf.tf), 0.05)
+    rng = np.random.default_rng(SEED)
+    sent: dict[int, np.ndarray] = {}
+    for _ in range(LATE_SENT):
+        total += 1
+        q = rng.uniform(model.q_min, model.q_max)
+        msg = _stamped_state(total, q)
+        sent[_stamp_ns(msg.header)] = q
+        pub.publish(msg)
+        ros.spin_for(0.002)
+    assert ros.spin_until(lambda: set(sent) <= set(tf.tf) or not proc.alive(),
+                          RECEIVE_TIMEOUT_S), \
+        f"{len(set(sent) - set(tf.tf))} of {len(sent)} without /tf\n{proc.tail()}"
+    for stamp, q in sent.items():
+        _check_fk(tf, stamp, q)
+    assert proc.stop() == 0, proc.tail()
+    counts = re.search(r"(\d+) /tf messages; not published: (\d+) while no one subscribed",
+                       proc.tail())
+    assert counts, proc.tail()
+    published, unheard = int(counts.group(1)), int(counts.group(2))
+    assert published == tf.tf_count, (published, tf.tf_count)
+    assert published + unheard == total, (published, unheard, total)
 
 
 def test_a_bad_parameter_stops_the_node_with_a_reason(ros):
