@@ -28,6 +28,7 @@ from uuid import uuid4
 
 import numpy as np
 from action_msgs.msg import GoalStatus, GoalStatusArray
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from rclpy.action.client import ClientGoalHandle
@@ -254,13 +255,33 @@ def recover_bag(bag: Path, env: dict[str, str]) -> tuple[Path, str]:
 def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
                               record_s: float) -> RecorderKill:
     """Record the running stack into ``bag``, SIGKILL the recorder once the client has
-    received ``record_s`` of /joint_states since the recorder subscribed, recover, compare."""
-    recorder = session.start("kr6_record", args=[str(bag)])
-    recorder.wait_for_log(f"recording {names.resolve(names.JOINT_STATES)}",
-                          timeout_s=START_TIMEOUT_S)
-    ok = session.spin_until(lambda: _recorder_matched(session), START_TIMEOUT_S)
-    if not ok:
-        raise AssertionError(f"the recorder's subscription never matched:\n{recorder.tail()}")
+    received ``record_s`` of /joint_states since the recorder's /joint_states matched on
+    both sides, recover, compare.
+
+    Matched: the recorder's reader says so in its log, and sim_robot's writer counts one
+    reader more in /kr6/sim/status (``joint_states_subscribers``; a state written before
+    that never reaches the recorder). Under load the recorder's subscription was in the
+    graph 2.3 s before it matched, and a bag that had recorded 1.5 s of the 3 failed the
+    check of its size.
+    """
+    readers: list[int] = []
+    status_sub = session.node.create_subscription(
+        DiagnosticArray, names.SIM_STATUS,
+        lambda m: readers.append(int({kv.key: kv.value for kv in m.status[0].values}
+                                     ["joint_states_subscribers"])), qos.STATE)
+    try:
+        if not session.spin_until(lambda: bool(readers), START_TIMEOUT_S):
+            raise AssertionError(f"no {names.SIM_STATUS}")
+        before = readers[-1]
+        recorder = session.start("kr6_record", args=[str(bag)])
+        matched = f"{names.resolve(names.JOINT_STATES)}: 1 publisher(s) matched"
+        ok = session.spin_until(lambda: (matched in recorder.tail(400) and readers[-1] > before)
+                                or not recorder.alive(), START_TIMEOUT_S)
+    finally:
+        session.node.destroy_subscription(status_sub)
+    if not ok or not recorder.alive():
+        raise AssertionError(f"the recorder's /joint_states did not match on both sides "
+                             f"(sim's readers {before} -> {readers[-1]}):\n{recorder.tail()}")
     start = len(log)
     session.spin_until(lambda: len(log) > start and (log.stamps_ns[-1] - log.stamps_ns[start])
                        >= record_s * 1e9 or not recorder.alive(), record_s + START_TIMEOUT_S)
@@ -271,11 +292,6 @@ def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
     recovered, stdout = recover_bag(bag, session.lease.env)
     return RecorderKill(recording_loss(log.received(), bag_joint_states(recovered), kill_ns),
                         recovered, stdout)
-
-
-def _recorder_matched(session) -> bool:
-    return any(info.node_name == "kr6_record" for info in
-               session.node.get_subscriptions_info_by_topic(names.JOINT_STATES))
 
 
 # --------------------------------------------------------------------------- (b) motion_server
