@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 from bench_dynamics_core import run_core
 from kr6_bringup_scripts.bag.cdr import header_stamp_ns
 from kr6_description.ros import names, qos
-from kr6_description.ros.conversions import time_to_seconds
+from kr6_description.ros.conversions import status_values, time_to_seconds
 from kr6_description.ros.service_thread import NotForTheExecutor
 from kr6_interfaces.srv import GetInverseDynamics
 from ros_bench import bench_session, verdict
@@ -42,7 +42,7 @@ def _sim_run(session, clock: str, seconds: float, integrator: str | None = None,
     arrivals: list[tuple[float, float]] = []          # (wall s, stamp s)
 
     def on_status(msg: DiagnosticArray) -> None:
-        status.update({kv.key: kv.value for kv in msg.status[0].values})
+        status.update(status_values(msg))
     node = session.node
     subs = [node.create_subscription(DiagnosticArray, names.SIM_STATUS, on_status, qos.STATE)]
     if batched:

@@ -32,7 +32,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from kr6_description.ros import names, qos
-from kr6_description.ros.conversions import trajectory_cdr, trajectory_msg
+from kr6_description.ros.conversions import status_values, trajectory_cdr, trajectory_msg
 from kr6_description.ros.memory import peak_rss_bytes, release_free_memory, rss_bytes
 from kr6_interfaces.msg import MotionSegment as MotionSegmentMsg
 from kr6_kinematics.kinematics import Kinematics
@@ -142,7 +142,7 @@ def bench_server(segments: int, amplitude: float, run_seconds: float, full: bool
         status: dict[str, str] = {}
         ros.node.create_subscription(
             DiagnosticArray, names.SIM_STATUS,
-            lambda m: status.update({kv.key: kv.value for kv in m.status[0].values}),
+            lambda m: status.update(status_values(m)),
             qos.STATE)
         procs = start_and_wait(ros, ("sim_robot", "motion_server"), log)
         pid = procs["motion_server"].pid

@@ -41,7 +41,7 @@ from kr6_bringup_scripts.program_runner import run_program
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import spin_until
 from kr6_description.ros.conversions import (duration_to_seconds, pose_from_matrix,
-                                             time_to_seconds)
+                                             status_values, time_to_seconds)
 from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.program import load_program
 from ros_bench import bench_session, cpu_seconds, verdict
@@ -144,7 +144,7 @@ def main() -> None:
                                  qos.LATCHED)
         node.create_subscription(
             DiagnosticArray, names.SIM_STATUS,
-            lambda m: status.update({kv.key: kv.value for kv in m.status[0].values}), qos.STATE)
+            lambda m: status.update(status_values(m)), qos.STATE)
         goal_pub = node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
         ready = spin_until(executor, lambda: status and goal_pub.get_subscription_count() > 0,
                            30.0)

@@ -65,7 +65,7 @@ from kr6_bringup_scripts.processes import pid_alive
 from kr6_bringup_scripts.program_runner import program_goal
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import ClientSession
-from kr6_description.ros.conversions import pose_from_matrix, time_to_seconds
+from kr6_description.ros.conversions import pose_from_matrix, status_values, time_to_seconds
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
@@ -169,8 +169,7 @@ def robot_client(session: ClientSession, namespace: str) -> Robot:
                                            callback_group=NotForTheExecutor()))
     node.create_subscription(
         DiagnosticArray, resolve(names.SIM_STATUS),
-        lambda m: robot.status.append((time_to_seconds(m.header.stamp),
-                                       {kv.key: kv.value for kv in m.status[0].values})),
+        lambda m: robot.status.append((time_to_seconds(m.header.stamp), status_values(m))),
         qos.STATE)
     node.create_subscription(JointTrajectory, resolve(names.JTC_JOINT_TRAJECTORY),
                              lambda _m: robot.windows.append(time.monotonic()), qos.COMMAND)

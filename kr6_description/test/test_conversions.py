@@ -5,12 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
 from kr6_description.model import default_model
 from kr6_description.ros.conversions import (ABSURD_POSITION_MARGIN, MessageConversionError,
                                              absurd_positions, fill_joint_state,
-                                             outside_bounds, q_from_joint_state)
+                                             outside_bounds, q_from_joint_state, status_values)
 
 SEED = 1223
 NAMES = list(default_model().joint_names)
@@ -76,3 +77,9 @@ def test_fill_joint_state_writes_names_and_positions():
     assert list(msg.position) == q.tolist()
     fill_joint_state(msg, NAMES, q[::-1])
     assert list(msg.position) == q[::-1].tolist()
+
+
+def test_status_values_are_the_first_status_key_values():
+    msg = DiagnosticArray(status=[DiagnosticStatus(name="sim_robot", values=[
+        KeyValue(key="rtf", value="1.000"), KeyValue(key="stalls", value="0")])])
+    assert status_values(msg) == {"rtf": "1.000", "stalls": "0"}

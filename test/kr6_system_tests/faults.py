@@ -41,7 +41,7 @@ from unique_identifier_msgs.msg import UUID
 from kr6_bringup_scripts.bag import tools as bag_tools
 from kr6_bringup_scripts.processes import NodeProcess
 from kr6_description.ros import names, qos
-from kr6_description.ros.conversions import duration_to_seconds, pose_from_matrix
+from kr6_description.ros.conversions import duration_to_seconds, pose_from_matrix, status_values
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import MotionSegment
 from kr6_kinematics.kinematics import Kinematics
@@ -267,8 +267,8 @@ def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
     readers: list[int] = []
     status_sub = session.node.create_subscription(
         DiagnosticArray, names.SIM_STATUS,
-        lambda m: readers.append(int({kv.key: kv.value for kv in m.status[0].values}
-                                     ["joint_states_subscribers"])), qos.STATE)
+        lambda m: readers.append(int(status_values(m)["joint_states_subscribers"])),
+        qos.STATE)
     try:
         if not session.spin_until(lambda: bool(readers), START_TIMEOUT_S):
             raise AssertionError(f"no {names.SIM_STATUS}")

@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import subscribers_matched
+from kr6_description.ros.conversions import status_values
 from kr6_dynamics.dynamics import Dynamics
 
 COMMANDS = 200
@@ -41,7 +42,7 @@ def _wait_sim(ros, proc, pub=None, readers: int = 1) -> list[JointState]:
     status: list[dict[str, str]] = []
     status_sub = ros.node.create_subscription(
         DiagnosticArray, names.SIM_STATUS,
-        lambda m: status.append({kv.key: kv.value for kv in m.status[0].values}), qos.STATE)
+        lambda m: status.append(status_values(m)), qos.STATE)
     assert ros.spin_until(lambda: bool(status) or not proc.alive(), START_TIMEOUT_S) and \
         proc.alive(), proc.tail()
     states: list[JointState] = []

@@ -19,6 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from kr6_description import default_model
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import call_service
+from kr6_description.ros.conversions import status_values
 from kr6_dynamics.dynamics import Dynamics
 from kr6_interfaces.srv import SetJointState
 
@@ -49,7 +50,7 @@ class SimClient:
         self.reset = ros.node.create_client(Trigger, names.SIM_RESET)
 
     def _on_status(self, msg: DiagnosticArray) -> None:
-        self.status = {kv.key: kv.value for kv in msg.status[0].values}
+        self.status = status_values(msg)
 
     @property
     def q(self) -> np.ndarray:

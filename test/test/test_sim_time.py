@@ -23,7 +23,7 @@ from kr6_bringup_scripts.bringup import sim_time_params
 from kr6_bringup_scripts.program_runner import ProgramOutcome, run_program
 from kr6_description.ros import names, qos
 from kr6_description.ros.client import call_service
-from kr6_description.ros.conversions import time_to_seconds
+from kr6_description.ros.conversions import status_values, time_to_seconds
 from kr6_interfaces.msg import ErrorCodes
 from kr6_interfaces.srv import StepSimulation
 from kr6_kinematics.program import load_program
@@ -164,7 +164,7 @@ class _Status:
         ros.node.create_subscription(DiagnosticArray, names.SIM_STATUS, self._on, qos.STATE)
 
     def _on(self, msg: DiagnosticArray) -> None:
-        self.seen.append((time.monotonic(), {kv.key: kv.value for kv in msg.status[0].values}))
+        self.seen.append((time.monotonic(), status_values(msg)))
 
     def rate_over(self, ros, seconds: float) -> float:
         """Simulated over wall seconds between two status messages ``seconds`` apart."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import array
 import math
 import struct
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -23,6 +23,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from kr6_description.poses import (UNIT_QUATERNION_TOLERANCE, InvalidPoseError,
                                    InvalidQuaternionError, pose_from_floats,
                                    position_quaternion_floats)
+
+if TYPE_CHECKING:
+    from diagnostic_msgs.msg import DiagnosticArray
 
 N_JOINTS = 6
 #: Joint positions more than this (rad: one turn) outside the joint limits are
@@ -515,3 +518,9 @@ def point_to_array(msg: Point, field: str = "point") -> np.ndarray:
     if not np.isfinite(p).all():
         raise MessageConversionError(field, "contains NaN or infinity")
     return p
+
+
+def status_values(msg: DiagnosticArray) -> dict[str, str]:
+    """The key/value pairs of a node's status (its DiagnosticArray's first status, as
+    sim_robot and the bridge publish theirs)."""
+    return {kv.key: kv.value for kv in msg.status[0].values}
