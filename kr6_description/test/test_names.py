@@ -31,6 +31,7 @@ ROOT_CONTRACT = {
     names.JTC_FOLLOW_JOINT_TRAJECTORY: "/joint_trajectory_controller/follow_joint_trajectory",
     names.JTC_JOINT_TRAJECTORY: "/joint_trajectory_controller/joint_trajectory",
     names.JTC_CONTROLLER_STATE: "/joint_trajectory_controller/controller_state",
+    names.JTC_QUERY_STATE: "/joint_trajectory_controller/query_state",
 }
 GLOBAL = {names.TF, names.TF_STATIC, names.CLOCK}
 

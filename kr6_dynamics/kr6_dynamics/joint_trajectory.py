@@ -16,7 +16,8 @@ step inside ``sim_robot`` (one interpolator, in the loop that applies it):
 * :class:`TrajectoryController` -- the update loop: tolerances
   (``tolerances.hpp``: path tolerances while moving, goal tolerances after the last
   point, ``goal_time`` tolerance), preemption (a new trajectory replaces the running
-  one from the current reference), cancel, and holding.
+  one from the current reference), cancel, and holding; :meth:`TrajectoryController.query`
+  -- ``query_state_service``: the reference of the running trajectory at a given time.
 
 kr6 departures, each because the simulated drives allow better: a cancel, a tolerance
 violation and a trajectory that ends in motion all bring the robot to rest jerk-limited
@@ -440,6 +441,35 @@ class TrajectorySampler:
                 matrix[:, m * n:(m + 1) * n] = _DERIVE[m] @ c
         return float(t0), matrix
 
+    def state_at(self, t: float) -> tuple[int, np.ndarray | None]:
+        """(where, [q; v; a; tau_ff] (24,)) of the reference at time t (s), leaving the
+        sampler as it is: ``where`` -1 before :attr:`t_before` (when the trajectory took
+        over; None: nothing to sample), 0 within it, 1 at or past the last point (the last
+        point). The same numbers as :meth:`sample` at t (tested bit for bit).
+        """
+        if t < self.t_before:
+            return -1, None
+        p = self.points
+        n = N_JOINTS
+        local = t - self.start
+        packed = np.zeros(4 * n)
+        if local >= p.t[-1]:
+            packed[:n] = p.q[-1]
+            packed[n:2 * n] = p.v[-1]
+            packed[2 * n:3 * n] = p.a[-1]
+            return 1, packed
+        k = int(np.searchsorted(p.t, local, side="right"))
+        seg_t0, matrix = self.segment_matrix(k)
+        s = min(max(t - seg_t0, 0.0), self.start + p.t[k] - seg_t0)
+        basis = np.ones(6)
+        basis[1] = s
+        basis[2] = s * s
+        basis[3] = basis[2] * s
+        basis[4] = basis[3] * s
+        basis[5] = basis[4] * s
+        np.matmul(basis, matrix, out=packed)
+        return 0, packed
+
     def sample(self, t: float) -> bool:
         """Write the reference at time t into :attr:`reference`; True once past the end.
 
@@ -496,6 +526,19 @@ def stop_trajectory(q: np.ndarray, v: np.ndarray, a: np.ndarray, a_max: np.ndarr
     ones = np.ones(len(t), dtype=bool)
     return TrajectoryPoints(None, np.asarray(t, dtype=float), np.asarray(qs, dtype=float),
                             vs, accs, ones, ones)
+
+
+@dataclass(frozen=True)
+class TrajectoryQuery:
+    """What ``query_state`` answers: ``success`` only for a time within the running
+    trajectory, else ``message`` says why; ``q, v`` (6,) rad, rad/s and ``a`` (6,) rad/s^2
+    (None where nothing was sampled: a measured state has no acceleration)."""
+
+    success: bool
+    message: str
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray | None
 
 
 @dataclass
@@ -622,6 +665,42 @@ class TrajectoryController:
         goals = self._release(queued_from=-math.inf)
         self.stop()
         return goals
+
+    def query(self, t: float, q: np.ndarray, v: np.ndarray) -> TrajectoryQuery:
+        """``query_state_service`` of ros2_controllers: the reference the running
+        trajectory commands at time t (s), clamped to the limits as :meth:`reference_at`
+        clamps it, without changing anything. ``q, v`` the measured state (rad, rad/s).
+
+        As upstream, ``success`` is False, with the reason in ``message``, for a time
+        before the running trajectory took over (the measured state is returned), at or
+        after its last point (the last point) and while holding (the hold point). kr6
+        queues a trajectory with a future start; from that start on the state is not
+        known before it begins (from the reference it finds then), so a time at or past
+        it is refused too (the measured state).
+        """
+        measured = (np.array(q, dtype=float), np.array(v, dtype=float), None)
+        if self._queue and t >= self._queue[0][0].start:
+            return TrajectoryQuery(
+                False, f"a trajectory queued to start at {self._queue[0][0].start:.6f} s "
+                       f"runs by {t:.6f} s: its states are known once it starts", *measured)
+        sampler = self.sampler
+        if sampler is None:
+            hold = self._hold
+            return TrajectoryQuery(False, "no trajectory is running: holding position",
+                                   hold.q.copy(), hold.v.copy(), hold.a.copy())
+        where, packed = sampler.state_at(t)
+        if packed is None:
+            return TrajectoryQuery(
+                False, f"{t:.6f} s is earlier than the start of the running trajectory "
+                       f"({sampler.t_before:.6f} s)", *measured)
+        n = N_JOINTS
+        q_ref = np.clip(packed[:n], self.q_min, self.q_max)
+        v_ref, a_ref = packed[n:2 * n], packed[2 * n:3 * n]
+        if where > 0:
+            return TrajectoryQuery(
+                False, f"{t:.6f} s is at or past the end of the running trajectory "
+                       f"({sampler.end:.6f} s): its last point", q_ref, v_ref, a_ref)
+        return TrajectoryQuery(True, "", q_ref, v_ref, a_ref)
 
     def reference_at(self, t: float, state: np.ndarray) -> Reference:
         """The reference for the step at time t (s); ``state`` the measured [q; v] (12,)."""

@@ -4,8 +4,9 @@ It hosts a joint_trajectory_controller (as gz_ros2_control hosts the controllers
 the simulator), with ros2_controllers' names and behaviour (:mod:`kr6_dynamics.
 joint_trajectory`): action ``joint_trajectory_controller/follow_joint_trajectory``
 (control_msgs/FollowJointTrajectory), topic ``joint_trajectory_controller/
-joint_trajectory`` (trajectory_msgs/JointTrajectory) and state ``joint_trajectory_
-controller/controller_state`` (control_msgs/JointTrajectoryControllerState). The
+joint_trajectory`` (trajectory_msgs/JointTrajectory), state ``joint_trajectory_
+controller/controller_state`` (control_msgs/JointTrajectoryControllerState) and service
+``joint_trajectory_controller/query_state`` (control_msgs/QueryTrajectoryState). The
 trajectory is sampled inside the physics loop, once per physics step, and tracked by
 the computed-torque servo of :mod:`kr6_dynamics.servo`. Torque mode:
 ``/kr6/effort_command`` (std_msgs/Float64MultiArray, 6 N*m; the last input decides).
@@ -79,6 +80,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
+from control_msgs.srv import QueryTrajectoryState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -100,6 +102,7 @@ from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, TrajectoryFields,
                                              duration_to_seconds, fill_trajectory_point,
                                              q_from_joint_state, seconds_to_time,
+                                             time_to_seconds,
                                              trajectory_fields, trajectory_fields_from_cdr,
                                              vector_from_field)
 from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
@@ -235,6 +238,8 @@ class SimRobot(Node):
             execute_callback=self._execute, goal_callback=lambda _g: GoalResponse.ACCEPT,
             cancel_callback=lambda _h: CancelResponse.ACCEPT, goal_service_qos_profile=qos.SERVICES,
             result_service_qos_profile=qos.SERVICES, cancel_service_qos_profile=qos.SERVICES)
+        self.create_service(QueryTrajectoryState, names.JTC_QUERY_STATE, self._on_query_state,
+                            qos_profile=qos.SERVICES)
         self.create_service(Trigger, names.SIM_RESET, self._on_reset, qos_profile=qos.SERVICES)
         self.create_service(SetJointState, names.SIM_SET_STATE, self._on_set_state,
                             qos_profile=qos.SERVICES)
@@ -481,6 +486,29 @@ class SimRobot(Node):
         fill_trajectory_point(desired, ref.q, ref.v, ref.a)
         fill_trajectory_point(actual, self._q, self._v)
         fill_trajectory_point(error, ref.q - self._q, ref.v - self._v)
+
+    def _on_query_state(self, req: QueryTrajectoryState.Request,
+                        res: QueryTrajectoryState.Response) -> QueryTrajectoryState.Response:
+        """``query_state`` (ros2_controllers' ``query_state_service``): the reference of
+        the running trajectory at ``req.time`` (ROS time), every joint in the
+        controller's order; why not in ``message`` (upstream only logs it)."""
+        res.name = self._joint_names
+        try:
+            t = time_to_seconds(req.time) - self._ros_t0
+            with self._lock:
+                answer = self._controller.query(t, self._physics.q, self._physics.v)
+        except Exception as exc:  # noqa: BLE001 -- a request must never kill the node
+            res.success, res.message = False, f"internal error: {exc!r}"
+            self.get_logger().error(f"{names.JTC_QUERY_STATE}: {res.message}")
+            return res
+        res.success, res.message = answer.success, answer.message
+        res.position = answer.q.tolist()
+        res.velocity = answer.v.tolist()
+        res.acceleration = [] if answer.a is None else answer.a.tolist()
+        if not answer.success:
+            self.get_logger().error(f"{names.JTC_QUERY_STATE}: {answer.message}",
+                                    throttle_duration_sec=1.0)
+        return res
 
     def _lockstep_advance(self) -> None:
         if self._clock_mode == "lockstep":

@@ -264,3 +264,88 @@ def test_segment_matrices_equal_the_one_segment_formulation():
             t0, matrix = sampler.segment_matrix(k)
             assert t0s[j] == t0
             np.testing.assert_array_equal(matrices[j], matrix)
+
+
+def test_query_state_gives_the_loops_reference_without_changing_it():
+    """query_state at the time of each step equals the reference that step then uses, bit
+    for bit (quintic points, a segment bridged from the start, the clamp at a limit), and
+    queries at other times in between leave the run exactly as without them."""
+    rng = np.random.default_rng(RNG_SEED + 7)
+    f = _polynomial(rng, 5, 1.5)
+    t = np.linspace(0.3, 1.5, 13)
+    rows = [f(s) for s in t]
+    q = np.array([r[0] for r in rows])
+    q[:, 1] = np.clip(q[:, 1] + MODEL.q_max[1] - 0.01, None, MODEL.q_max[1])
+    points = _validate(t=t, q=q.tolist(), v=[r[1].tolist() for r in rows],
+                       a=[r[2].tolist() for r in rows], allow_moving_end=True)
+    quiet, queried = _controller(), _controller()
+    for ctrl in (quiet, queried):
+        ctrl.follow(points, 0.0, np.zeros(6), np.zeros(6))
+    state = np.zeros(12)
+    clamped = queried.clamped_steps
+    for k in range(int(round(t[-1] / DT))):
+        now = k * DT
+        answer = queried.query(now, state[:6], state[6:])
+        for other in rng.uniform(-0.5, 2.0, 3):
+            queried.query(float(other), state[:6], state[6:])
+        ref = queried.reference_at(now, state).packed.copy()
+        np.testing.assert_array_equal(ref, quiet.reference_at(now, state).packed)
+        assert answer.success and answer.message == ""
+        np.testing.assert_array_equal(answer.q, ref[:6])
+        np.testing.assert_array_equal(answer.v, ref[6:12])
+        np.testing.assert_array_equal(answer.a, ref[12:18])
+    assert queried.clamped_steps > clamped, "the limit was reached: the clamp is compared"
+
+
+def test_query_state_says_why_outside_the_running_trajectory():
+    ctrl = _controller()
+    measured_q, measured_v = np.full(6, 0.01), np.full(6, -0.02)
+    holding = ctrl.query(0.5, measured_q, measured_v)
+    assert not holding.success and "holding" in holding.message
+    np.testing.assert_array_equal(holding.q, np.zeros(6))
+    assert not holding.v.any() and not holding.a.any()
+
+    target = np.array([0.3, -0.2, 0.1, 0.4, 0.5, -0.6])
+    ctrl.follow(_validate(t=(1.0,), q=[target.tolist()]), 2.0, np.zeros(6), np.zeros(6))
+    before = ctrl.query(1.5, measured_q, measured_v)
+    assert not before.success and "earlier than the start" in before.message
+    np.testing.assert_array_equal(before.q, measured_q)
+    np.testing.assert_array_equal(before.v, measured_v)
+    assert before.a is None, "no acceleration is measured"
+    middle = ctrl.query(2.5, measured_q, measured_v)
+    assert middle.success
+    np.testing.assert_allclose(middle.q, 0.5 * target, atol=EXACT), "linear from the start"
+    after = ctrl.query(3.5, measured_q, measured_v)
+    assert not after.success and "past the end" in after.message
+    np.testing.assert_array_equal(after.q, target)
+
+    later = _validate(start=2.8, t=(0.0, 0.5), q=[[0.2] * 6, [0.0] * 6], now=2.0)
+    ctrl.follow(later, 2.0, np.zeros(6), np.zeros(6))
+    assert ctrl.query(2.7, measured_q, measured_v).success, "the running one until then"
+    queued = ctrl.query(2.8, measured_q, measured_v)
+    assert not queued.success and "queued to start at 2.800000 s" in queued.message
+    np.testing.assert_array_equal(queued.q, measured_q)
+
+
+def test_state_at_equals_sample_bit_for_bit():
+    """The sampler's side-effect-free state_at against sample, at random times of random
+    trajectories (linear, cubic, quintic and mixed segments, before and after the end)."""
+    from kr6_dynamics.joint_trajectory import TrajectoryPoints
+    rng = np.random.default_rng(RNG_SEED + 11)
+    for trial in range(20):
+        n = int(rng.integers(1, 80))
+        t = np.cumsum(rng.uniform(0.001, 0.05, n))
+        has_v = rng.random(n) < (1.0 if trial % 3 else 0.7)
+        has_a = has_v & (rng.random(n) < (1.0 if trial % 2 else 0.6))
+        q, v, a = (rng.uniform(-1, 1, (n, 6)) for _ in range(3))
+        v[~has_v] = 0.0
+        a[~has_a] = 0.0
+        start = float(rng.uniform(0, 10))
+        points = TrajectoryPoints(start, t, q, v, a, has_v, has_a)
+        sampler = TrajectorySampler(points, start - 0.01, *rng.uniform(-1, 1, (3, 6)))
+        for now in np.sort(rng.uniform(start - 0.01, start + t[-1] + 0.05, 200)):
+            where, packed = sampler.state_at(float(now))
+            past = sampler.sample(float(now))
+            assert where == (1 if past else 0)
+            np.testing.assert_array_equal(packed, sampler.reference.packed)
+        assert sampler.state_at(start - 0.02) == (-1, None)

@@ -7,12 +7,14 @@ ros2_controllers test nodes or rqt_joint_trajectory_controller send.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTolerance, JointTrajectoryControllerState
+from control_msgs.srv import QueryTrajectoryState
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -263,3 +265,46 @@ def test_a_future_header_stamp_is_waited_for(jtc):
     assert jtc.ros.spin_until(lambda: sim_time() > start + 0.5, 10.0)
     jtc.settle()
     np.testing.assert_allclose(jtc.q, target, atol=REACHED_TOL_RAD)
+
+
+def test_query_state_samples_the_running_trajectory(jtc):
+    """control_msgs/QueryTrajectoryState as ros2_controllers' controller serves it: the
+    reference the running trajectory commands at a time, every joint in the controller's
+    order; success false while holding, with the reason."""
+    client = jtc.ros.node.create_client(QueryTrajectoryState, names.JTC_QUERY_STATE,
+                                        qos_profile=qos.SERVICES)
+    assert client.wait_for_service(timeout_sec=START_TIMEOUT_S)
+
+    def query(t: float) -> QueryTrajectoryState.Response:
+        future = client.call_async(QueryTrajectoryState.Request(time=seconds_to_time(t)))
+        assert jtc.ros.spin_until(future.done, GOAL_SLACK_S), "query not answered"
+        return future.result()
+
+    def now() -> float:
+        return jtc.ros.node.get_clock().now().nanoseconds * 1e-9
+
+    holding = query(now())
+    assert not holding.success and "holding" in holding.message
+    assert list(holding.name) == JOINTS
+    np.testing.assert_allclose(holding.position, HOME, atol=1e-12)
+    p1 = HOME + np.array([0.2, -0.1, 0.15, 0.3, -0.2, 0.25])
+    p2 = HOME + np.array([-0.1, 0.1, 0.05, -0.2, 0.1, -0.15])
+    start = now() + 1.0
+    trajectory = _trajectory([_point(p1, 2.0), _point(p2, 3.0)])
+    trajectory.header.stamp = seconds_to_time(start)
+    handle = jtc.send(FollowJointTrajectory.Goal(trajectory=trajectory))
+    # Linear p1 -> p2 from start + 2 s on, whenever the goal took over before then.
+    deadline = time.monotonic() + 3.0 + GOAL_SLACK_S
+    while not (middle := query(start + 2.5)).success:
+        assert "holding" in middle.message or "queued" in middle.message, middle.message
+        assert time.monotonic() < deadline, "the goal never ran"
+        jtc.ros.spin_for(0.05)
+    assert middle.message == "" and list(middle.name) == JOINTS
+    np.testing.assert_allclose(middle.position, 0.5 * (p1 + p2), atol=1e-6)
+    np.testing.assert_allclose(middle.velocity, p2 - p1, atol=1e-6)
+    np.testing.assert_allclose(middle.acceleration, np.zeros(6), atol=1e-9)
+    result = jtc.result(handle, 4.0)
+    assert result.error_code == FollowJointTrajectory.Result.SUCCESSFUL, result.error_string
+    after = query(now())
+    assert not after.success and "holding" in after.message
+    np.testing.assert_allclose(after.position, p2, atol=1e-12), "held at the last point"

@@ -48,6 +48,8 @@ JTC = "joint_trajectory_controller"
 JTC_FOLLOW_JOINT_TRAJECTORY = f"{JTC}/follow_joint_trajectory"
 JTC_JOINT_TRAJECTORY = f"{JTC}/joint_trajectory"
 JTC_CONTROLLER_STATE = f"{JTC}/controller_state"
+#: control_msgs/srv/QueryTrajectoryState: the running trajectory's state at a time.
+JTC_QUERY_STATE = f"{JTC}/query_state"
 BRIDGE_STATUS = "kr6/bridge/status"
 SIM_STATUS = "kr6/sim/status"
 
