@@ -290,12 +290,13 @@ def test_query_state_samples_the_running_trajectory(jtc):
     p1 = HOME + np.array([0.2, -0.1, 0.15, 0.3, -0.2, 0.25])
     p2 = HOME + np.array([-0.1, 0.1, 0.05, -0.2, 0.1, -0.15])
     start = now() + 1.0
-    trajectory = _trajectory([_point(p1, 2.0), _point(p2, 3.0)])
+    trajectory = _trajectory([_point(p1, 4.0), _point(p2, 5.0)])
     trajectory.header.stamp = seconds_to_time(start)
     handle = jtc.send(FollowJointTrajectory.Goal(trajectory=trajectory))
-    # Linear p1 -> p2 from start + 2 s on, whenever the goal took over before then.
-    deadline = time.monotonic() + 3.0 + GOAL_SLACK_S
-    while not (middle := query(start + 2.5)).success:
+    # Linear p1 -> p2 from start + 4 s on, whenever the goal took over (a loaded host may
+    # deliver it seconds late: the segment from p1 does not depend on when).
+    deadline = time.monotonic() + 5.0 + GOAL_SLACK_S
+    while not (middle := query(start + 4.5)).success:
         assert "holding" in middle.message or "queued" in middle.message, middle.message
         assert time.monotonic() < deadline, "the goal never ran"
         jtc.ros.spin_for(0.05)
@@ -303,7 +304,7 @@ def test_query_state_samples_the_running_trajectory(jtc):
     np.testing.assert_allclose(middle.position, 0.5 * (p1 + p2), atol=1e-6)
     np.testing.assert_allclose(middle.velocity, p2 - p1, atol=1e-6)
     np.testing.assert_allclose(middle.acceleration, np.zeros(6), atol=1e-9)
-    result = jtc.result(handle, 4.0)
+    result = jtc.result(handle, 6.0)
     assert result.error_code == FollowJointTrajectory.Result.SUCCESSFUL, result.error_string
     after = query(now())
     assert not after.success and "holding" in after.message
