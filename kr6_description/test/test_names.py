@@ -32,6 +32,8 @@ ROOT_CONTRACT = {
     names.JTC_JOINT_TRAJECTORY: "/joint_trajectory_controller/joint_trajectory",
     names.JTC_CONTROLLER_STATE: "/joint_trajectory_controller/controller_state",
     names.JTC_QUERY_STATE: "/joint_trajectory_controller/query_state",
+    names.CM_LIST_CONTROLLERS: "/controller_manager/list_controllers",
+    names.CM_SWITCH_CONTROLLER: "/controller_manager/switch_controller",
 }
 GLOBAL = {names.TF, names.TF_STATIC, names.CLOCK}
 

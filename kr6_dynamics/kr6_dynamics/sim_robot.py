@@ -6,7 +6,9 @@ joint_trajectory`): action ``joint_trajectory_controller/follow_joint_trajectory
 (control_msgs/FollowJointTrajectory), topic ``joint_trajectory_controller/
 joint_trajectory`` (trajectory_msgs/JointTrajectory), state ``joint_trajectory_
 controller/controller_state`` (control_msgs/JointTrajectoryControllerState) and service
-``joint_trajectory_controller/query_state`` (control_msgs/QueryTrajectoryState). The
+``joint_trajectory_controller/query_state`` (control_msgs/QueryTrajectoryState); and
+ros2_control's ``controller_manager/*`` services for it and its joint_state_broadcaster
+(:mod:`kr6_dynamics.controller_manager`). The
 trajectory is sampled inside the physics loop, once per physics step, and tracked by
 the computed-torque servo of :mod:`kr6_dynamics.servo`. Torque mode:
 ``/kr6/effort_command`` (std_msgs/Float64MultiArray, 6 N*m; the last input decides).
@@ -72,6 +74,7 @@ CPU). In ``fast`` mode messages leave in bursts of
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass, field
@@ -81,7 +84,16 @@ from builtin_interfaces.msg import Time
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
 from control_msgs.srv import QueryTrajectoryState
+from controller_manager_msgs.msg import ControllerState, HardwareComponentState
+from controller_manager_msgs.msg import HardwareInterface as HardwareInterfaceMsg
+from controller_manager_msgs.srv import (CleanupController, ConfigureController,
+                                         ListControllers, ListControllerTypes,
+                                         ListHardwareComponents, ListHardwareInterfaces,
+                                         LoadController, ReloadControllerLibraries,
+                                         SetHardwareComponentState, SwitchController,
+                                         UnloadController)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.msg import State as LifecycleState
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -105,6 +117,7 @@ from kr6_description.ros.conversions import (MessageConversionError, TrajectoryF
                                              time_to_seconds,
                                              trajectory_fields, trajectory_fields_from_cdr,
                                              vector_from_field)
+from kr6_dynamics import controller_manager as cm
 from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
 from kr6_dynamics.joint_trajectory import (INVALID_GOAL, SUCCESSFUL, Goal, SegmentTolerances,
                                            Tolerances, TrajectoryController,
@@ -202,6 +215,10 @@ class SimRobot(Node):
         self._controller = TrajectoryController(
             self._joint_names, model.q_min, model.q_max, model.a_max, model.j_max, self._q0,
             self._default_tolerances(p))
+        self._controllers = cm.ControllerManagerCore(self._joint_names, round(1.0 / self._dt))
+        #: joint_state_broadcaster active: /joint_states published; joint_trajectory_
+        #: controller active: controller_state published (read by the physics thread).
+        self._broadcasting = self._jtc_active = True
         # The state [q; v] is a live view; the PD gains act on the stacked errors
         # [q_ref - q; v_ref - v].
         self._state = self._physics.state_view
@@ -235,11 +252,12 @@ class SimRobot(Node):
             raw=True, callback_group=commands)
         self._action = ActionServer(
             self, FollowJointTrajectory, names.JTC_FOLLOW_JOINT_TRAJECTORY,
-            execute_callback=self._execute, goal_callback=lambda _g: GoalResponse.ACCEPT,
+            execute_callback=self._execute, goal_callback=self._on_goal,
             cancel_callback=lambda _h: CancelResponse.ACCEPT, goal_service_qos_profile=qos.SERVICES,
             result_service_qos_profile=qos.SERVICES, cancel_service_qos_profile=qos.SERVICES)
         self.create_service(QueryTrajectoryState, names.JTC_QUERY_STATE, self._on_query_state,
                             qos_profile=qos.SERVICES)
+        self._create_controller_manager_services()
         self.create_service(Trigger, names.SIM_RESET, self._on_reset, qos_profile=qos.SERVICES)
         self.create_service(SetJointState, names.SIM_SET_STATE, self._on_set_state,
                             qos_profile=qos.SERVICES)
@@ -410,6 +428,11 @@ class SimRobot(Node):
         from its CDR bytes (:func:`trajectory_fields_from_cdr`: 0.4 ms for a window of
         motion_server on simulated time instead of 16 ms,
         ``bench/bench_trajectory_intake.py``)."""
+        if not self._controllers.active(cm.JTC_NAME):
+            self._rejected += 1
+            self.get_logger().warning(f"{names.JTC_JOINT_TRAJECTORY} ignored: {cm.JTC_NAME} "
+                                      f"is not active", throttle_duration_sec=1.0)
+            return
         try:
             fields = trajectory_fields_from_cdr(data)
             with self._lock:
@@ -493,6 +516,11 @@ class SimRobot(Node):
         the running trajectory at ``req.time`` (ROS time), every joint in the
         controller's order; why not in ``message`` (upstream only logs it)."""
         res.name = self._joint_names
+        if not self._controllers.active(cm.JTC_NAME):
+            res.success, res.message = False, "Can't sample trajectory. Controller is not active."
+            self.get_logger().error(f"{names.JTC_QUERY_STATE}: {res.message}",
+                                    throttle_duration_sec=1.0)
+            return res
         try:
             t = time_to_seconds(req.time) - self._ros_t0
             with self._lock:
@@ -508,6 +536,105 @@ class SimRobot(Node):
         if not answer.success:
             self.get_logger().error(f"{names.JTC_QUERY_STATE}: {answer.message}",
                                     throttle_duration_sec=1.0)
+        return res
+
+    # --- controller_manager (executor thread) ----------------------------------------------
+    def _create_controller_manager_services(self) -> None:
+        """ros2_control's controller_manager services (:mod:`kr6_dynamics.controller_manager`)."""
+        for srv_type, name, callback in (
+                (ListControllers, names.CM_LIST_CONTROLLERS, self._on_list_controllers),
+                (ListControllerTypes, names.CM_LIST_CONTROLLER_TYPES,
+                 self._on_list_controller_types),
+                (ListHardwareComponents, names.CM_LIST_HARDWARE_COMPONENTS,
+                 self._on_list_hardware_components),
+                (ListHardwareInterfaces, names.CM_LIST_HARDWARE_INTERFACES,
+                 self._on_list_hardware_interfaces),
+                (SwitchController, names.CM_SWITCH_CONTROLLER, self._on_switch_controller),
+                (LoadController, names.CM_LOAD_CONTROLLER, None),
+                (UnloadController, names.CM_UNLOAD_CONTROLLER, None),
+                (ConfigureController, names.CM_CONFIGURE_CONTROLLER, None),
+                (CleanupController, names.CM_CLEANUP_CONTROLLER, None),
+                (ReloadControllerLibraries, names.CM_RELOAD_CONTROLLER_LIBRARIES, None),
+                (SetHardwareComponentState, names.CM_SET_HARDWARE_COMPONENT_STATE, None)):
+            if callback is None:
+                callback = functools.partial(self._refuse, name.rsplit("/", 1)[-1])
+            self.create_service(srv_type, name, callback, qos_profile=qos.SERVICES)
+
+    def _on_goal(self, _goal) -> GoalResponse:
+        """Goals are accepted (a bad one is aborted with its reason) while the
+        joint_trajectory_controller is active; rejected, as upstream, while it is not."""
+        if self._controllers.active(cm.JTC_NAME):
+            return GoalResponse.ACCEPT
+        self.get_logger().error("Can't accept new action goals. Controller is not running.")
+        return GoalResponse.REJECT
+
+    def _on_list_controllers(self, _req, res: ListControllers.Response
+                             ) -> ListControllers.Response:
+        res.controller = [ControllerState(
+            name=c.name, state=c.state, type=c.type, is_async=False,
+            update_rate=self._controllers.update_rate,
+            claimed_interfaces=list(c.claimed_interfaces),
+            required_command_interfaces=list(c.required_command_interfaces),
+            required_state_interfaces=list(c.required_state_interfaces))
+            for c in self._controllers.controllers.values()]
+        return res
+
+    def _on_list_controller_types(self, _req, res: ListControllerTypes.Response
+                                  ) -> ListControllerTypes.Response:
+        res.types = [c.type for c in self._controllers.controllers.values()]
+        res.base_classes = [cm.CONTROLLER_BASE_CLASS] * len(res.types)
+        return res
+
+    def _hardware_interface_msgs(self) -> tuple[list, list]:
+        return tuple([HardwareInterfaceMsg(name=i.name, data_type=i.data_type,
+                                           is_available=i.is_available, is_claimed=i.is_claimed)
+                      for i in group] for group in self._controllers.hardware_interfaces())
+
+    def _on_list_hardware_components(self, _req, res: ListHardwareComponents.Response
+                                     ) -> ListHardwareComponents.Response:
+        command, state = self._hardware_interface_msgs()
+        res.component = [HardwareComponentState(
+            name=cm.HARDWARE_NAME, type=cm.HARDWARE_TYPE, is_async=False,
+            rw_rate=self._controllers.update_rate, plugin_name=cm.HARDWARE_PLUGIN,
+            state=LifecycleState(id=LifecycleState.PRIMARY_STATE_ACTIVE, label="active"),
+            command_interfaces=command, state_interfaces=state)]
+        return res
+
+    def _on_list_hardware_interfaces(self, _req, res: ListHardwareInterfaces.Response
+                                     ) -> ListHardwareInterfaces.Response:
+        res.command_interfaces, res.state_interfaces = self._hardware_interface_msgs()
+        return res
+
+    def _on_switch_controller(self, req: SwitchController.Request,
+                              res: SwitchController.Response) -> SwitchController.Response:
+        """Deactivating the joint_trajectory_controller aborts its goal (INVALID_GOAL, as
+        upstream's on_deactivate) and brings the robot to rest (jerk-limited, kr6's stop);
+        while inactive it takes no trajectory. Deactivating the joint_state_broadcaster
+        stops /joint_states."""
+        with self._lock:
+            result = self._controllers.switch(list(req.activate_controllers),
+                                              list(req.deactivate_controllers), req.strictness)
+            if cm.JTC_NAME in result.deactivated:
+                self._end_goal(self._controller.cancel(), INVALID_GOAL,
+                               "Current goal cancelled during deactivate transition.")
+            self._jtc_active = self._controllers.active(cm.JTC_NAME)
+            self._broadcasting = self._controllers.active(cm.JSB_NAME)
+        log = self.get_logger()
+        if result.activated or result.deactivated:
+            log.info(f"controllers activated: {list(result.activated)}, deactivated: "
+                     f"{list(result.deactivated)}")
+        if not result.ok:
+            log.error(f"{names.CM_SWITCH_CONTROLLER}: {result.message.strip()}")
+        res.ok, res.message = result.ok, result.message
+        return res
+
+    def _refuse(self, service: str, req, res):
+        """load / unload / configure / cleanup_controller, reload_controller_libraries,
+        set_hardware_component_state: ok false (the controllers are built in)."""
+        self.get_logger().error(cm.refusal(service, getattr(req, "name", "")))
+        res.ok = False
+        if isinstance(res, SetHardwareComponentState.Response):
+            res.state = LifecycleState(id=LifecycleState.PRIMARY_STATE_ACTIVE, label="active")
         return res
 
     def _lockstep_advance(self) -> None:
@@ -630,17 +757,19 @@ class SimRobot(Node):
         this thread: a timer of the executor would cost more than the message).
         """
         stamp = self._fill_state(self._js_msg)
-        self._js_pub.publish(self._js_msg)
+        if self._broadcasting:
+            self._js_pub.publish(self._js_msg)
         self._tick_clock(stamp)
         self._published += 1
-        if self._published % self._state_every == 0 and \
+        if self._published % self._state_every == 0 and self._jtc_active and \
                 self._jtc_state_pub.get_subscription_count() > 0:
             self._publish_controller_state(stamp)
 
     def _publish_burst(self, count: int) -> None:
         """Publish the first ``count`` messages of the burst buffer, in order."""
         for msg, clock in self._burst[:count]:
-            self._js_pub.publish(msg)
+            if self._broadcasting:
+                self._js_pub.publish(msg)
             self._tick_clock(clock.clock)
 
     def _tick_clock(self, stamp: Time) -> None:
@@ -772,6 +901,7 @@ class SimRobot(Node):
             "trajectories_ran_out": str(controller.ran_out),
             "refused_trajectories": str(self._rejected),
             "joint_states_subscribers": str(self._js_pub.get_subscription_count()),
+            **{name: c.state for name, c in self._controllers.controllers.items()},
         }
         status = DiagnosticStatus(name="sim_robot", hardware_id="kr6_2",
                                   level=DiagnosticStatus.OK, message=mode,

@@ -59,7 +59,10 @@ ROOT_CONTRACT = {
         "publishers": {"/joint_states", "/kr6/sim/status",
                        "/joint_trajectory_controller/controller_state"},
         "subscriptions": {"/kr6/effort_command", "/joint_trajectory_controller/joint_trajectory"},
-        "services": {"/kr6/sim/reset", "/kr6/sim/set_state"},
+        "services": {"/kr6/sim/reset", "/kr6/sim/set_state",
+                     "/joint_trajectory_controller/query_state",
+                     "/controller_manager/list_controllers",
+                     "/controller_manager/switch_controller"},
         "action_servers": {"/joint_trajectory_controller/follow_joint_trajectory"}},
     "motion_server": {
         "publishers": {"/joint_trajectory_controller/joint_trajectory",

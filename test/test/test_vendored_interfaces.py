@@ -13,6 +13,15 @@ ros-controls/control_msgs 5.9.0; moveit_msgs: also the tree of moveit/moveit_msg
 2.6.0). control_msgs 5.9.0 has the same definitions as 5.8.0 (the ``jazzy`` branch head
 the mirror holds): it only drops two linter test dependencies.
 
+controller_manager_msgs (ros-controls/ros2_control, for sim_robot's controller_manager
+services): the stored snapshot of ros/rosdistro (2026-08-22) pins ros2_control 4.47.0-1,
+but the newest tag the stored ros2-gbp/ros2_control-release holds is
+``release/jazzy/controller_manager_msgs/4.46.0-1``, so 4.46.0 is vendored; its tree equals
+that of the ``jazzy`` branch head of ros-controls/ros2_control as stored (2026-08-07,
+version 4.46.0). Whether 4.47.0 changed a definition could not be checked here, and no
+public file with apt-built type hashes of controller_manager_msgs was found: none is
+pinned below (the tree id pins the definitions the hashes are computed from).
+
 Type hashes: none of these values is computed here or by a re-implementation of rosidl's
 algorithm. Each was read from public files that a rosidl build against an apt-installed
 Jazzy produced (``/opt/ros/jazzy`` in their generator arguments):
@@ -71,9 +80,10 @@ import vendored_interfaces_peer as peer
 
 COMPAT = Path(__file__).resolve().parents[2] / "compat"
 
-#: package -> (release Jazzy pins, git tree id of the package at that release tag).
+#: package -> (release vendored, git tree id of the package at that release tag).
 UPSTREAM_TREES = {
     "control_msgs": ("5.9.0", "eb2eb93ba34507782b57db44e5a727c4c28a3797"),
+    "controller_manager_msgs": ("4.46.0", "61fe09e83ba8b64ee384dde719168aeef833cf5c"),
     "moveit_msgs": ("2.6.0", "65b871ed3c4b87a1d7c000be4a509e102d17f2a4"),
     "octomap_msgs": ("2.0.1", "c36f86760121ed76fa39646bb6ad874e03278e17"),
     "object_recognition_msgs": ("2.0.0", "f07ed4e580efb01a178a87e096c0c020242056e0"),
@@ -144,7 +154,7 @@ def git_tree_id(path: Path) -> str:
 def test_vendored_package_is_the_jazzy_release_byte_for_byte(package: str):
     version, tree = UPSTREAM_TREES[package]
     assert git_tree_id(COMPAT / package) == tree, (
-        f"compat/{package} differs from the {version} release Jazzy pins: restore it with "
+        f"compat/{package} differs from its {version} release: restore it with "
         f"`git archive` of the release tag, never edit it")
 
 

@@ -50,6 +50,20 @@ JTC_JOINT_TRAJECTORY = f"{JTC}/joint_trajectory"
 JTC_CONTROLLER_STATE = f"{JTC}/controller_state"
 #: control_msgs/srv/QueryTrajectoryState: the running trajectory's state at a time.
 JTC_QUERY_STATE = f"{JTC}/query_state"
+#: The controller_manager services sim_robot answers for its built-in controllers
+#: (controller_manager_msgs; ros2_control's names, relative: a namespace moves them).
+CONTROLLER_MANAGER = "controller_manager"
+CM_LIST_CONTROLLERS = f"{CONTROLLER_MANAGER}/list_controllers"
+CM_LIST_CONTROLLER_TYPES = f"{CONTROLLER_MANAGER}/list_controller_types"
+CM_LIST_HARDWARE_COMPONENTS = f"{CONTROLLER_MANAGER}/list_hardware_components"
+CM_LIST_HARDWARE_INTERFACES = f"{CONTROLLER_MANAGER}/list_hardware_interfaces"
+CM_SWITCH_CONTROLLER = f"{CONTROLLER_MANAGER}/switch_controller"
+CM_LOAD_CONTROLLER = f"{CONTROLLER_MANAGER}/load_controller"
+CM_UNLOAD_CONTROLLER = f"{CONTROLLER_MANAGER}/unload_controller"
+CM_CONFIGURE_CONTROLLER = f"{CONTROLLER_MANAGER}/configure_controller"
+CM_CLEANUP_CONTROLLER = f"{CONTROLLER_MANAGER}/cleanup_controller"
+CM_RELOAD_CONTROLLER_LIBRARIES = f"{CONTROLLER_MANAGER}/reload_controller_libraries"
+CM_SET_HARDWARE_COMPONENT_STATE = f"{CONTROLLER_MANAGER}/set_hardware_component_state"
 BRIDGE_STATUS = "kr6/bridge/status"
 SIM_STATUS = "kr6/sim/status"
 
