@@ -6,6 +6,8 @@
     ./kr6 move ptp q1..q6 | ./kr6 move lin x y z qx qy qz qw | ./kr6 move pose x y z qx qy qz qw
     ./kr6 move program [FILE]   (default: the thesis's B7 milling program)
     ./kr6 topics [list] | ./kr6 topics echo TOPIC [--count N]
+    ./kr6 control list_controllers | list_hardware_interfaces
+    ./kr6 control switch_controllers [--activate NAME ...] [--deactivate NAME ...] [--strict]
 
 Joint values in rad, positions in m, quaternions xyzw, all in base_link. ``--namespace
 robot1`` talks to the robot in ``/robot1`` (its base_link is ``robot1/base_link``;
@@ -282,6 +284,52 @@ def cmd_topics(s: ClientSession, args: argparse.Namespace) -> int:
     return EXIT_OK if received else EXIT_NO_ANSWER
 
 
+def cmd_control(s: ClientSession, args: argparse.Namespace) -> int:
+    """What ``ros2 control`` (ros2controlcli) does with these verbs, against sim_robot's
+    controller_manager services."""
+    from controller_manager_msgs.srv import (ListControllers, ListHardwareInterfaces,
+                                             SwitchController)
+    if args.verb == "list_controllers":
+        client = s.node.create_client(ListControllers, names.CM_LIST_CONTROLLERS,
+                                      qos_profile=qos.SERVICES)
+        for c in s.call(client, ListControllers.Request(), args.timeout).controller:
+            print(f"{c.name:<30} {c.type:<55} {c.state}")
+        return EXIT_OK
+    if args.verb == "list_hardware_interfaces":
+        client = s.node.create_client(ListHardwareInterfaces, names.CM_LIST_HARDWARE_INTERFACES,
+                                      qos_profile=qos.SERVICES)
+        res = s.call(client, ListHardwareInterfaces.Request(), args.timeout)
+        print("command interfaces")
+        for i in res.command_interfaces:
+            print(f"\t{i.name} [{'available' if i.is_available else 'unavailable'}] "
+                  f"[{'claimed' if i.is_claimed else 'unclaimed'}]")
+        print("state interfaces")
+        for i in res.state_interfaces:
+            print(f"\t{i.name}")
+        return EXIT_OK
+    if not args.activate and not args.deactivate:
+        raise UsageError("switch_controllers needs --activate or --deactivate")
+    client = s.node.create_client(SwitchController, names.CM_SWITCH_CONTROLLER,
+                                  qos_profile=qos.SERVICES)
+    request = SwitchController.Request(
+        activate_controllers=args.activate or [], deactivate_controllers=args.deactivate or [],
+        strictness=SwitchController.Request.STRICT if args.strict
+        else SwitchController.Request.BEST_EFFORT)
+    # A switch is not idempotent: an empty one first (a no-op upstream too, retried until
+    # both directions are matched), then the switch itself once.
+    started = time.monotonic()
+    s.call(client, SwitchController.Request(), args.timeout)
+    res = s.call(client, request, max(0.1, args.timeout - (time.monotonic() - started)),
+                 attempts=1)
+    if not res.ok:
+        print(f"Error switching controllers: {res.message.strip()}", file=sys.stderr)
+        return EXIT_ERROR
+    print("Successfully switched controllers")
+    if res.message:
+        print(f"note: {res.message}", file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser; ``--timeout`` is accepted before and after the subcommand."""
     common = argparse.ArgumentParser(add_help=False)
@@ -316,10 +364,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", nargs="?", choices=["list", "echo"], default="list")
     p.add_argument("topic", nargs="?")
     p.add_argument("--count", type=int, default=1)
+    p = sub.add_parser("control", help="sim_robot's controller_manager (as ros2 control)",
+                       parents=[common])
+    p.add_argument("verb", choices=["list_controllers", "list_hardware_interfaces",
+                                    "switch_controllers"])
+    p.add_argument("--activate", nargs="+", metavar="NAME")
+    p.add_argument("--deactivate", nargs="+", metavar="NAME")
+    p.add_argument("--strict", action="store_true",
+                   help="all or nothing (default: best effort)")
     return parser
 
 
-COMMANDS = {"fk": cmd_fk, "ik": cmd_ik, "id": cmd_id, "move": cmd_move, "topics": cmd_topics}
+COMMANDS = {"fk": cmd_fk, "ik": cmd_ik, "id": cmd_id, "move": cmd_move, "topics": cmd_topics,
+            "control": cmd_control}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

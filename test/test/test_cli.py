@@ -4,7 +4,7 @@ missing server, and `topics` waiting for discovery."""
 
 from __future__ import annotations
 
-from kr6_bringup_scripts.cli import EXIT_NO_ANSWER, EXIT_OK, EXIT_USAGE
+from kr6_bringup_scripts.cli import EXIT_ERROR, EXIT_NO_ANSWER, EXIT_OK, EXIT_USAGE
 from kr6_bringup_scripts.domain import lease_domain
 from kr6_description.ros import names
 from kr6_interfaces.srv import GetPositionFK
@@ -25,7 +25,8 @@ def test_usage_errors_and_no_answer_have_distinct_exit_codes():
 def _usage_errors_then_no_answer(env: dict[str, str]) -> None:
     usage_errors = (["fk", "1", "2", "3"], ["fk", *Q_ZERO, "--bogus"],
                     ["fk", "a", *Q_ZERO[1:]], ["ik", "0", "0", "1"], ["topics", "echo"],
-                    ["fk", *Q_ZERO, "--timeout", "0"])
+                    ["fk", *Q_ZERO, "--timeout", "0"], ["control", "bogus"],
+                    ["control", "switch_controllers"])
     slowest_usage_error = 0.0
     for args in usage_errors:
         result, seconds = run_cli(env, *args)
@@ -68,3 +69,32 @@ def test_commands_against_running_servers_and_topics_after_discovery(ros):
     result, _ = ros.run_cli("topics", "echo", "/robot_description", "--timeout", "10")
     assert result.returncode == EXIT_OK, result.stderr
     assert "<robot" in result.stdout
+
+
+def test_control_lists_and_switches_the_controllers_as_ros2_control_does(ros):
+    sim = ros.start("sim_robot")
+    assert ros.spin_until(lambda: ros.node.count_publishers(names.JOINT_STATES) > 0,
+                          20.0), sim.tail()
+    result, _ = ros.run_cli("control", "list_controllers", "--timeout", "10")
+    assert result.returncode == EXIT_OK, result.stderr
+    rows = {line.split()[0]: line.split()[1:] for line in result.stdout.splitlines()}
+    assert rows == {
+        "joint_trajectory_controller": ["joint_trajectory_controller/JointTrajectoryController",
+                                        "active"],
+        "joint_state_broadcaster": ["joint_state_broadcaster/JointStateBroadcaster", "active"]}
+    switch = ("control", "switch_controllers", "--deactivate", "joint_trajectory_controller",
+              "--strict", "--timeout", "10")
+    result, _ = ros.run_cli(*switch)
+    assert result.returncode == EXIT_OK and "Successfully" in result.stdout, result.stderr
+    result, _ = ros.run_cli(*switch)
+    assert result.returncode == EXIT_ERROR, result.stdout
+    assert "can not be deactivated since it is not active" in result.stderr
+    result, _ = ros.run_cli("control", "list_hardware_interfaces", "--timeout", "10")
+    assert result.returncode == EXIT_OK, result.stderr
+    assert "\tjoint_a1/position [available] [unclaimed]" in result.stdout.splitlines()
+    result, _ = ros.run_cli("control", "switch_controllers", "--activate",
+                            "joint_trajectory_controller", "--timeout", "10")
+    assert result.returncode == EXIT_OK, result.stderr
+    result, _ = ros.run_cli("control", "list_controllers", "--timeout", "10")
+    assert "joint_trajectory_controller" in result.stdout and \
+        "inactive" not in result.stdout, result.stdout

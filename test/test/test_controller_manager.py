@@ -6,6 +6,9 @@ Only standard types on the wire (controller_manager_msgs, control_msgs, trajecto
 
 from __future__ import annotations
 
+import math
+import xml.dom.minidom
+
 import numpy as np
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTrajectoryControllerState
@@ -19,7 +22,9 @@ from controller_manager_msgs.srv import (CleanupController, ConfigureController,
 from lifecycle_msgs.msg import State
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_description import default_model
 from kr6_description.ros import names, qos
+from kr6_description.urdf import robot_urdf
 from test_joint_trajectory_controller import (AT_REST_RAD_S, GOAL_SLACK_S, HOME, JOINTS,
                                               REACHED_TOL_RAD, START_TIMEOUT_S, _point,
                                               _trajectory)
@@ -36,6 +41,7 @@ RQT_CM_SERVICES = {
     "reload_controller_libraries": "controller_manager_msgs/srv/ReloadControllerLibraries",
 }
 CALL_TIMEOUT_S = 10.0
+MODEL = default_model()
 
 
 def _call(ros, srv_type, name: str, request=None, attempts: int = 3):
@@ -83,6 +89,15 @@ def test_rqt_joint_trajectory_controller_finds_and_drives_the_controller(robot):
         if kind == "position" and name not in joints:
             joints.append(name)
     assert joints == JOINTS
+    # It offers the controller only if /robot_description gives every joint a position and
+    # velocity limit (joint_limits_urdf.py): robot_state_publisher's default description.
+    urdf = xml.dom.minidom.parseString(robot_urdf(MODEL, MODEL.default_tool))
+    limits = {j.getAttribute("name"): j.getElementsByTagName("limit")
+              for j in urdf.getElementsByTagName("joint")}
+    for joint in joints:
+        (limit,) = limits[joint]
+        values = [limit.getAttribute(a) for a in ("lower", "upper", "velocity")]
+        assert all(v and math.isfinite(float(v)) for v in values), (joint, values)
     controller_ns = managers[0].rsplit("/", 1)[0] + "/" + running[0].name
     states = []
     ros.node.create_subscription(JointTrajectoryControllerState,
