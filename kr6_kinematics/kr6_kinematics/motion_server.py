@@ -85,6 +85,11 @@ FEEDBACK_PERIOD_S = 0.1
 SETTLE_S = 0.3
 #: Joint states older than this are not a valid start state for planning (s).
 STATE_MAX_AGE_S = 0.5
+#: A goal succeeds only if every joint stands this close (rad) to the plan's end
+#: SETTLE_S after it: the deviation from the path cannot tell a robot that never moved
+#: (a controller that ignores the stream) from one that followed, as it stands on the
+#: path's first point.
+ARRIVAL_TOLERANCE_RAD = 2e-3
 #: How long a goal waits for the first joint states after start-up (s; a sim_robot
 #: started beside this node takes several seconds to come up on a loaded host).
 STATE_WAIT_S = 15.0
@@ -590,6 +595,13 @@ class MotionServer(Node):
         result.max_path_deviation = overall
         result.max_deviation_on_path = on_path
         result.max_blend_excess = blend_excess
+        missed = self._arrival_error(active.plan)
+        if missed:
+            self.get_logger().error(f"goal failed: {missed}")
+            result.error_code.val = ErrorCodes.FAILURE
+            result.message = missed
+            goal_handle.abort()
+            return result
         result.error_code.val = ErrorCodes.SUCCESS
         result.message = (
             f"{len(active.plan.segments)} segments in {result.duration:.3f} s; simulated "
@@ -601,6 +613,22 @@ class MotionServer(Node):
                f"(the robot slowed down on the path)" if active.stream.stalls else ""))
         goal_handle.succeed()
         return result
+
+
+    def _arrival_error(self, plan: MotionPlan) -> str:
+        """Why the robot is not at the end of ``plan`` (ARRIVAL_TOLERANCE_RAD), '' when it is."""
+        try:
+            q = self._measured_q()
+        except MotionPlanningError as exc:
+            return f"the robot's arrival is unknown: {exc}"
+        error = np.abs(q - plan.q[-1])
+        j = int(np.argmax(error))
+        if error[j] <= ARRIVAL_TOLERANCE_RAD:
+            return ""
+        return (f"the robot did not reach the end of the motion: {self._joint_names[j]} is "
+                f"{error[j]:.4f} rad from it {SETTLE_S:g} s after the plan ended (tolerance "
+                f"{ARRIVAL_TOLERANCE_RAD:g} rad): is {names.JTC} active and following "
+                f"{names.JTC_JOINT_TRAJECTORY}?")
 
 
 def main(args: list[str] | None = None) -> None:

@@ -22,6 +22,7 @@ from controller_manager_msgs.srv import (CleanupController, ConfigureController,
 from lifecycle_msgs.msg import State
 from trajectory_msgs.msg import JointTrajectory
 
+from kr6_bringup_scripts.cli import EXIT_ERROR, EXIT_OK
 from kr6_description import default_model
 from kr6_description.ros import names, qos
 from kr6_description.urdf import robot_urdf
@@ -189,3 +190,23 @@ def test_the_other_manager_services_answer_and_refuse_what_kr6_cannot_do(robot):
                          id=State.PRIMARY_STATE_INACTIVE, label="inactive")))
     assert not hardware.ok and hardware.state.id == State.PRIMARY_STATE_ACTIVE
     assert _controllers(ros)["joint_trajectory_controller"].state == "active", "unchanged"
+
+
+def test_a_motion_the_inactive_controller_never_ran_fails(ros):
+    """motion_server streams to the trajectory controller; with it deactivated nothing
+    moves, and the goal fails saying so (the deviation from the path alone would not
+    tell: the robot stands on the path's first point)."""
+    sim = ros.start("sim_robot")
+    motion = ros.start("motion_server")
+    assert ros.spin_until(lambda: ros.node.count_publishers(names.JOINT_STATES) > 0 and
+                          ros.node.count_subscribers(names.JTC_JOINT_TRAJECTORY) > 0 and
+                          ros.node.count_publishers(names.JTC_JOINT_TRAJECTORY) > 0,
+                          START_TIMEOUT_S), sim.tail() + motion.tail()
+    assert _switch(ros, deactivate=["joint_trajectory_controller"]).ok
+    target = [str(x) for x in HOME + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])]
+    result, _ = ros.run_cli("move", "ptp", *target, "--timeout", "20")
+    assert result.returncode == EXIT_ERROR, result.stdout
+    assert "did not reach the end of the motion: joint_a1 is 0.3" in result.stderr, result
+    assert _switch(ros, activate=["joint_trajectory_controller"]).ok
+    result, _ = ros.run_cli("move", "ptp", *target, "--timeout", "20")
+    assert result.returncode == EXIT_OK, result.stderr
