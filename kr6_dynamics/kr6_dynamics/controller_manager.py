@@ -134,23 +134,19 @@ class ControllerManagerCore:
             if failed:
                 return SwitchResult(False, message)
             requests[action] = found
-        message = ""
         to_deactivate, to_activate = [], []
         for name in requests["activate"]:
             if self.active(name) and name not in requests["deactivate"]:
-                message = f"Controller with name '{name}' is already active."
                 if strict:
-                    return SwitchResult(False, message)
-                message = ""
+                    return SwitchResult(False, f"Controller with name '{name}' is already "
+                                               f"active.")
                 continue
             to_activate.append(name)
         for name in requests["deactivate"]:
             if not self.active(name):
-                message = (f"Controller with name '{name}' can not be deactivated since it is "
-                           f"not active.")
                 if strict:
-                    return SwitchResult(False, message)
-                message = ""
+                    return SwitchResult(False, f"Controller with name '{name}' can not be "
+                                               f"deactivated since it is not active.")
                 continue
             to_deactivate.append(name)
         if not to_activate and not to_deactivate:

@@ -450,25 +450,34 @@ class TrajectorySampler:
         if t < self.t_before:
             return -1, None
         p = self.points
-        n = N_JOINTS
-        local = t - self.start
-        packed = np.zeros(4 * n)
-        if local >= p.t[-1]:
-            packed[:n] = p.q[-1]
-            packed[n:2 * n] = p.v[-1]
-            packed[2 * n:3 * n] = p.a[-1]
+        packed = np.zeros(4 * N_JOINTS)
+        if t - self.start >= p.t[-1]:
+            self._pack_last(packed)
             return 1, packed
-        k = int(np.searchsorted(p.t, local, side="right"))
+        k = int(np.searchsorted(p.t, t - self.start, side="right"))
         seg_t0, matrix = self.segment_matrix(k)
-        s = min(max(t - seg_t0, 0.0), self.start + p.t[k] - seg_t0)
-        basis = np.ones(6)
+        self._evaluate(t, k, seg_t0, matrix, np.ones(6), packed)
+        return 0, packed
+
+    def _pack_last(self, packed: np.ndarray) -> None:
+        """[q; v; a; 0] of the last point into ``packed``."""
+        p, n = self.points, N_JOINTS
+        packed[:] = 0.0
+        packed[:n] = p.q[-1]
+        packed[n:2 * n] = p.v[-1]
+        packed[2 * n:3 * n] = p.a[-1]
+
+    def _evaluate(self, t: float, k: int, seg_t0: float, matrix: np.ndarray,
+                  basis: np.ndarray, packed: np.ndarray) -> None:
+        """[q; v; a; tau_ff] at time t on segment k (starting at ``seg_t0``, power-basis
+        ``matrix``) into ``packed``; ``basis`` (6,) with basis[0] = 1 is scratch."""
+        s = min(max(t - seg_t0, 0.0), self.start + self.points.t[k] - seg_t0)
         basis[1] = s
         basis[2] = s * s
         basis[3] = basis[2] * s
         basis[4] = basis[3] * s
         basis[5] = basis[4] * s
         np.matmul(basis, matrix, out=packed)
-        return 0, packed
 
     def sample(self, t: float) -> bool:
         """Write the reference at time t into :attr:`reference`; True once past the end.
@@ -481,11 +490,7 @@ class TrajectorySampler:
         if local >= p.t[-1]:
             self.index = n_points
             if self._segment != n_points:
-                n = N_JOINTS
-                self._packed[:] = 0.0
-                self._packed[:n] = p.q[-1]
-                self._packed[n:2 * n] = p.v[-1]
-                self._packed[2 * n:3 * n] = p.a[-1]
+                self._pack_last(self._packed)
                 self._segment = n_points
             return True
         k = self.index
@@ -496,14 +501,7 @@ class TrajectorySampler:
         self.index = k
         if k != self._segment:
             self._enter(k)
-        s = min(max(t - self._seg_t0, 0.0), self.start + p.t[k] - self._seg_t0)
-        basis = self._basis
-        basis[1] = s
-        basis[2] = s * s
-        basis[3] = basis[2] * s
-        basis[4] = basis[3] * s
-        basis[5] = basis[4] * s
-        np.matmul(basis, self._matrix, out=self._packed)
+        self._evaluate(t, k, self._seg_t0, self._matrix, self._basis, self._packed)
         return False
 
 

@@ -215,10 +215,9 @@ class SimRobot(Node):
         self._controller = TrajectoryController(
             self._joint_names, model.q_min, model.q_max, model.a_max, model.j_max, self._q0,
             self._default_tolerances(p))
+        #: Which controllers are active: the joint_state_broadcaster publishes
+        #: /joint_states, the joint_trajectory_controller its state and takes trajectories.
         self._controllers = cm.ControllerManagerCore(self._joint_names, round(1.0 / self._dt))
-        #: joint_state_broadcaster active: /joint_states published; joint_trajectory_
-        #: controller active: controller_state published (read by the physics thread).
-        self._broadcasting = self._jtc_active = True
         # The state [q; v] is a live view; the PD gains act on the stacked errors
         # [q_ref - q; v_ref - v].
         self._state = self._physics.state_view
@@ -617,8 +616,6 @@ class SimRobot(Node):
             if cm.JTC_NAME in result.deactivated:
                 self._end_goal(self._controller.cancel(), INVALID_GOAL,
                                "Current goal cancelled during deactivate transition.")
-            self._jtc_active = self._controllers.active(cm.JTC_NAME)
-            self._broadcasting = self._controllers.active(cm.JSB_NAME)
         log = self.get_logger()
         if result.activated or result.deactivated:
             log.info(f"controllers activated: {list(result.activated)}, deactivated: "
@@ -757,18 +754,19 @@ class SimRobot(Node):
         this thread: a timer of the executor would cost more than the message).
         """
         stamp = self._fill_state(self._js_msg)
-        if self._broadcasting:
+        if self._controllers.active(cm.JSB_NAME):
             self._js_pub.publish(self._js_msg)
         self._tick_clock(stamp)
         self._published += 1
-        if self._published % self._state_every == 0 and self._jtc_active and \
+        if self._published % self._state_every == 0 and \
+                self._controllers.active(cm.JTC_NAME) and \
                 self._jtc_state_pub.get_subscription_count() > 0:
             self._publish_controller_state(stamp)
 
     def _publish_burst(self, count: int) -> None:
         """Publish the first ``count`` messages of the burst buffer, in order."""
         for msg, clock in self._burst[:count]:
-            if self._broadcasting:
+            if self._controllers.active(cm.JSB_NAME):
                 self._js_pub.publish(msg)
             self._tick_clock(clock.clock)
 

@@ -614,7 +614,6 @@ class MotionServer(Node):
         goal_handle.succeed()
         return result
 
-
     def _arrival_error(self, plan: MotionPlan) -> str:
         """Why the robot is not at the end of ``plan`` (ARRIVAL_TOLERANCE_RAD), '' when it is."""
         try:
