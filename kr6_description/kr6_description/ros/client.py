@@ -90,6 +90,14 @@ class ClientSession:
             return
         self._closed = True
         self.executor.shutdown()
+        # rclpy 7.1.6's destroy_node leaves action clients and servers (waitables), and
+        # each holds the node's handle: the participant then outlived the context until
+        # the garbage collector came (a test that ran next on the same domain id saw the
+        # previous test's client node).
+        for waitable in list(self.node.waitables):
+            destroy = getattr(waitable, "destroy", None)
+            if destroy is not None:
+                destroy()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
