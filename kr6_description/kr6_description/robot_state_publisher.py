@@ -29,15 +29,23 @@ of ``/joint_states`` as upstream (``qos_overrides./joint_states.subscription.*``
 ``/joint_states`` is taken as CDR bytes by a thread of its own and ``/tf`` written as
 CDR bytes (:mod:`kr6_description.robot_state`); kr6's own parameter ``batch_period``
 bounds that thread's wake-ups (what a Python node pays most for at 250 Hz): joint states
-that arrive within one period are published together, each as its own /tf. While no
-subscription matches ``/tf`` (the writer's matched count), no transform is computed:
-``/tf`` is volatile, so no reader, present or late, can tell.
+that arrive within one period are published together, each as its own /tf.
+
+While no subscription matches ``/tf`` (the writer's matched events), the node does not
+subscribe to ``/joint_states`` either: ``/tf`` is volatile, so no reader, present or late,
+can tell, and a robot holding still with nobody watching costs nothing here (its 250
+deliveries a second were 2-3 % of a core on each side: ``./kr6 bench motion``). The first
+reader's match subscribes again; its first /tf follows the next joint state that
+arrives (a few ms: a new subscription's matching). Unlike upstream, which subscribes
+for good, this node is in the graph as a subscriber of ``/joint_states`` only while
+``/tf`` has a reader.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
@@ -105,34 +113,54 @@ class RobotStatePublisher(Node):
         self._description_pub = self.create_publisher(String, names.ROBOT_DESCRIPTION,
                                                       qos.LATCHED)
         self._static_pub = self.create_publisher(TFMessage, names.TF_STATIC, qos.TF_STATIC)
-        self._tf_pub = self.create_publisher(TFMessage, names.TF, qos.TF)
-        self._description_pub.publish(String(data=urdf))
-        self._static_pub.publish(self.core.static_message(self.get_clock().now().nanoseconds))
+        self._batch_period = declare(
+            "batch_period", BATCH_PERIOD_S,
+            "At most one wake-up per this period (s): joint states arriving meanwhile "
+            "get their /tf together at the next one (0: wake for every message)",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0,
+                                                     step=0.0)])
+        self._joint_states_topic = self.resolve_topic_name(names.JOINT_STATES)
+        self._joint_states: RawSubscriptionThread | None = None
+        self._subscribed = 0
+        self._malformed = 0             # of the subscriptions closed so far
         self._warned_unstamped = False
         self._unheard = 0
-        self._joint_states = RawSubscriptionThread(
-            self, JointState, names.JOINT_STATES, self._on_joint_state, qos.STATE_CONSUMER,
-            name="joint-states",
-            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
-            min_period_s=declare(
-                "batch_period", BATCH_PERIOD_S,
-                "At most one wake-up per this period (s): joint states arriving meanwhile "
-                "get their /tf together at the next one (0: wake for every message)",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0,
-                                                         step=0.0)]))
-        self._joint_states.start()
+        self._tf_pub = self.create_publisher(
+            TFMessage, names.TF, qos.TF,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_tf_matched))
+        self._description_pub.publish(String(data=urdf))
+        self._static_pub.publish(self.core.static_message(self.get_clock().now().nanoseconds))
+        self._follow_tf_readers()
         placed = f" ({world_frame} -> {prefix}{self.core.root_link})" if world_frame else ""
         self.get_logger().info(
             f"published {self._description_pub.topic_name} ({len(urdf)} bytes) and "
             f"{len(self.core.fixed)} fixed frames{placed} on {names.TF_STATIC}; {names.TF} "
-            f"for {len(self.core.movable)} movable joints from "
-            f"{self._joint_states.subscription.topic_name}")
+            f"for {len(self.core.movable)} movable joints from {self._joint_states_topic} "
+            f"(subscribed while {names.TF} has a reader)")
+
+    def _on_tf_matched(self, _info) -> None:
+        self._follow_tf_readers()
+
+    def _follow_tf_readers(self) -> None:
+        """Subscribe to /joint_states while /tf has a reader, not otherwise (executor)."""
+        wanted = self._tf_pub.get_subscription_count() > 0
+        if wanted and self._joint_states is None:
+            self._joint_states = RawSubscriptionThread(
+                self, JointState, names.JOINT_STATES, self._on_joint_state,
+                qos.STATE_CONSUMER, name="joint-states",
+                qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+                min_period_s=self._batch_period)
+            self._joint_states.start()
+            self._subscribed += 1
+        elif not wanted and self._joint_states is not None:
+            self._joint_states.close()
+            self._malformed += self._joint_states.errors
+            self._joint_states = None
 
     def _on_joint_state(self, data: bytes) -> None:
         if self._tf_pub.get_subscription_count() == 0:
-            # Nobody reads /tf: a volatile writer would deliver this to no one, a reader
-            # that matches later gets the next one either way. Not computed (idle,
-            # 2-3 % of a core at 250 Hz: ``./kr6 bench motion``).
+            # The last /tf reader has just gone (this subscription ends with its event):
+            # a volatile writer would deliver this to no one. Not computed.
             self._unheard += 1
             return
         tf = self.core.tf_from_joint_state(data)
@@ -140,19 +168,23 @@ class RobotStatePublisher(Node):
             self._tf_pub.publish(tf)
         elif self.core.counts.unstamped == 1 and not self._warned_unstamped:
             self._warned_unstamped = True
-            self.get_logger().warning(f"{self._joint_states.subscription.topic_name} without "
+            self.get_logger().warning(f"{self._joint_states_topic} without "
                                       f"a stamp are not published (as upstream): set "
                                       f"ignore_timestamp")
 
     def destroy_node(self) -> None:
-        self._joint_states.stop()
+        errors = self._malformed
+        if self._joint_states is not None:
+            self._joint_states.stop()
+            errors += self._joint_states.errors
         counts = self.core.counts
         self.get_logger().info(
             f"{counts.published} {names.TF} messages; not published: {self._unheard} while "
             f"no one subscribed, {counts.throttled} "
             f"throttled, {counts.unstamped} unstamped, {counts.invalid} invalid, "
             f"{counts.no_known_joint} without a known joint, "
-            f"{self._joint_states.errors} malformed")
+            f"{errors} malformed; subscribed to {self._joint_states_topic} "
+            f"{self._subscribed} time(s), while {names.TF} had a reader")
         super().destroy_node()
 
 

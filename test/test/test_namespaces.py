@@ -116,6 +116,9 @@ def test_the_root_stack_keeps_the_contract_names(ros):
     """Without a namespace every node has exactly today's names, and its frames are
     unprefixed with no world frame."""
     procs = {name: ros.start(name) for name in ROOT_CONTRACT}
+    # A /tf reader, as a tf2 listener: robot_state_publisher subscribes to /joint_states
+    # only while /tf has one (test_robot_state_publisher.py).
+    ros.node.create_subscription(TFMessage, names.TF, lambda _m: None, qos.TF)
     static: dict[str, tuple[str, np.ndarray]] = {}
     ros.node.create_subscription(TFMessage, names.TF_STATIC, lambda m: static.update(
         {t.child_frame_id: (t.header.frame_id, _transform(t)) for t in m.transforms}),

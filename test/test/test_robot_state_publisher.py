@@ -176,33 +176,23 @@ def _stamped_state(k: int, q: np.ndarray) -> JointState:
     return msg
 
 
-def test_a_late_tf_reader_gets_every_joint_state_from_then_on(ros):
-    """/tf is volatile: while no reader matches, robot_state_publisher computes nothing
-    (``kr6_description/test/test_robot_state.py``; its exit log counts those joint
-    states); a reader that comes late gets a /tf for every joint state from then on, equal
-    to FK, and no joint state is lost on either path."""
+def _tf_from_every_state(ros, proc, pub, tf: TfListener, first: int, rng) -> int:
+    """Publish joint states from stamp number ``first`` on until ``tf`` has the /tf of
+    one (both sides matched), then LATE_SENT more, each of which must get its /tf, equal
+    to FK; returns the next stamp number."""
     model = default_model()
-    proc = ros.start("robot_state_publisher", ros_args=["-p", f"tool:={TOOL}"])
-    pub = ros.node.create_publisher(JointState, names.JOINT_STATES, qos.STATE_CONSUMER)
-    assert ros.spin_until(lambda: pub.get_subscription_count() > 0 or not proc.alive(),
-                          RECEIVE_TIMEOUT_S), proc.tail()
-    total = 0
-    for total in range(1, UNHEARD + 1):
-        pub.publish(_stamped_state(total, np.zeros(6)))
-        ros.spin_for(0.002)
-    tf = TfListener(ros)
+    k = first
     deadline = time.monotonic() + RECEIVE_TIMEOUT_S
     while not tf.tf:                       # until the reader has matched on both sides
         assert time.monotonic() < deadline and proc.alive(), f"no /tf\n{proc.tail()}"
-        total += 1
-        pub.publish(_stamped_state(total, np.zeros(6)))
+        pub.publish(_stamped_state(k, np.zeros(6)))
+        k += 1
         ros.spin_until(lambda: bool(tf.tf), 0.05)
-    rng = np.random.default_rng(SEED)
     sent: dict[int, np.ndarray] = {}
     for _ in range(LATE_SENT):
-        total += 1
         q = rng.uniform(model.q_min, model.q_max)
-        msg = _stamped_state(total, q)
+        msg = _stamped_state(k, q)
+        k += 1
         sent[_stamp_ns(msg.header)] = q
         pub.publish(msg)
         ros.spin_for(0.002)
@@ -211,13 +201,54 @@ def test_a_late_tf_reader_gets_every_joint_state_from_then_on(ros):
         f"{len(set(sent) - set(tf.tf))} of {len(sent)} without /tf\n{proc.tail()}"
     for stamp, q in sent.items():
         _check_fk(tf, stamp, q)
+    return k
+
+
+def _subscribes_joint_states(ros) -> bool:
+    """robot_state_publisher subscribes to /joint_states (by the graph)."""
+    topics = ros.node.get_subscriber_names_and_types_by_node("robot_state_publisher", "/")
+    return any(name == names.JOINT_STATES for name, _types in topics)
+
+
+def test_joint_states_are_read_only_while_tf_has_a_reader(ros):
+    """/tf is volatile: while no reader matches it, robot_state_publisher does not even
+    subscribe to /joint_states (nobody can tell; holding still with nobody watching costs
+    it nothing); a reader that comes late gets a /tf for every joint state from its
+    match on, equal to FK; when the last reader goes the subscription goes, and the
+    next reader brings it back."""
+    proc = ros.start("robot_state_publisher", ros_args=["-p", f"tool:={TOOL}"])
+    pub = ros.node.create_publisher(JointState, names.JOINT_STATES, qos.STATE_CONSUMER)
+    static: list[TFMessage] = []
+    ros.node.create_subscription(TFMessage, names.TF_STATIC, static.append, qos.TF_STATIC)
+    # Up and discovered: its latched /tf_static received, its /tf writer in the graph
+    # (announced with every endpoint it has, a /joint_states reader included).
+    assert ros.spin_until(lambda: bool(static) and ros.node.count_publishers(names.TF) == 1
+                          or not proc.alive(), RECEIVE_TIMEOUT_S), proc.tail()
+    for k in range(UNHEARD):
+        pub.publish(_stamped_state(k, np.zeros(6)))
+        ros.spin_for(0.002)
+    assert pub.get_subscription_count() == 0 and not _subscribes_joint_states(ros)
+    rng = np.random.default_rng(SEED)
+    tf = TfListener(ros)
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1 or not proc.alive(),
+                          RECEIVE_TIMEOUT_S), proc.tail()
+    k = _tf_from_every_state(ros, proc, pub, tf, UNHEARD, rng)
+    received = tf.tf_count
+    ros.node.destroy_subscription(tf.tf_sub)
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 0 or not proc.alive(),
+                          RECEIVE_TIMEOUT_S), "still subscribed without a /tf reader"
+    assert ros.spin_until(lambda: not _subscribes_joint_states(ros), RECEIVE_TIMEOUT_S)
+    again = TfListener(ros)
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1 or not proc.alive(),
+                          RECEIVE_TIMEOUT_S), proc.tail()
+    _tf_from_every_state(ros, proc, pub, again, k, rng)
     assert proc.stop() == 0, proc.tail()
-    counts = re.search(r"(\d+) /tf messages; not published: (\d+) while no one subscribed",
-                       proc.tail())
+    counts = re.search(r"(\d+) /tf messages; not published: (\d+) while no one subscribed.*"
+                       r"subscribed to /joint_states (\d+) time", proc.tail())
     assert counts, proc.tail()
-    published, unheard = int(counts.group(1)), int(counts.group(2))
-    assert published == tf.tf_count, (published, tf.tf_count)
-    assert published + unheard == total, (published, unheard, total)
+    assert int(counts.group(1)) == received + again.tf_count, (counts.groups(), received,
+                                                               again.tf_count)
+    assert int(counts.group(3)) == 2, counts.groups()
 
 
 def test_a_bad_parameter_stops_the_node_with_a_reason(ros):

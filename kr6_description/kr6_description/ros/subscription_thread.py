@@ -49,6 +49,14 @@ class RawSubscriptionThread(WaitThread):
         self._stopped.set()             # ends a wait for the minimum period at once
         super().stop()
 
+    def close(self) -> None:
+        """Stop the thread, then destroy the subscription and the wake-up condition (the
+        node stays); a subscription that is not needed for a while costs its DDS reader
+        nothing more."""
+        self.stop()
+        self._node.destroy_subscription(self.subscription)
+        self._node.destroy_guard_condition(self._wake)
+
     def _run(self) -> None:
         context = self._node.context
         handle, msg_type = self.subscription.handle, self.subscription.msg_type
