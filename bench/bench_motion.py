@@ -5,10 +5,11 @@ segment, ruckig's own calculate as the baseline), then with the stack of ``./kr6
 running (motion_server with the program's tool):
 
 * CPU of every node and of the whole stack, the robot holding still (target <= 8 % of
-  one core in all) with no one reading /tf, then with this client subscribed to /tf (kept
-  for the rest: robot_state_publisher computes /tf only for a reader), and during the
-  thesis's milling program (target <= 20 %); a bare rclpy node idling in the same run is
-  the baseline;
+  one core in all) and running the thesis's milling program (target <= 20 %), first the
+  stack alone (no one reading /tf: robot_state_publisher then does not read
+  /joint_states, nor does motion_server while idle), then with this client subscribed to
+  /tf and /joint_states as a viewer (kept for the rest); a bare rclpy node idling in the
+  same run is the baseline;
 * before the stack starts, the floor of its idle data path (``--idle-seconds``): a bare
   publisher of a JointState at 250 Hz (``bare_publisher.py``: sim_robot's wake-ups,
   writer QoS and message, nothing else) with the stack's two receivers of /joint_states
@@ -160,7 +161,21 @@ def main() -> None:
         idle = print_cpu("idle", cpu_shares(procs, spin, args.idle_seconds),
                          "bare rclpy node", IDLE_CPU_TARGET)
         print(f"idle: whole stack {idle / floor:.2f}x the floor of its data path "
-              f"({floor * 100:.1f} %); no one subscribes to {names.TF}")
+              f"({floor * 100:.1f} %); no one subscribes to {names.TF}, so no one to "
+              f"{names.JOINT_STATES}")
+
+        print(f"\n== the milling program, no one reading {names.TF} (CPU; the stack "
+              f"alone: this client does not subscribe to {names.JOINT_STATES} either) ==")
+        alone: dict = {}
+        shares = cpu_shares(procs, lambda _s: alone.update(
+            outcome=run_program(node, executor, program)), 0.0)
+        print(f"program: {alone['outcome'].message}")
+        print_cpu("milling program, no reader", shares, "bare rclpy node", PROGRAM_CPU_TARGET)
+        # motion_server reads /joint_states until joint_states_keep after the motion.
+        if not spin_until(executor, lambda: node.count_subscribers(names.JOINT_STATES) == 0,
+                          READY_TIMEOUT_S):
+            print(f"(still {node.count_subscribers(names.JOINT_STATES)} readers of "
+                  f"{names.JOINT_STATES} {READY_TIMEOUT_S:.0f} s after the program)")
         tf_seen = [0]
 
         def count_tf(_data: bytes) -> None:

@@ -34,7 +34,12 @@ is taken raw (bytes, decoded only for a start state and, as they are taken, fold
 the running goal's deviation maxima) by polling, not by the executor: a subscription of the NotForTheExecutor group,
 drained when a plan starts and every window period while one runs, so that holding
 still costs next to nothing (an rclpy executor wake-up per message would cost about 10 %
-of a core at 250 Hz).
+of a core at 250 Hz). On the wall clock the subscription exists only while states are
+needed: a goal or goal pose subscribes (its first state comes within a few ms, polled
+every ``STATE_POLL_S``), the subscription is dropped ``joint_states_keep`` after the
+last motion ended, so that an idle robot's 250 deliveries a second cost neither side
+anything (``./kr6 bench motion``). On simulated time it stays (a lock-step sim publishes
+only when stepped: a subscription made after the step would wait for the next one).
 
 Time is the node's ROS time (``use_sim_time``: sim_robot's simulated ``/clock``):
 windows, stamps, feedback, the settling wait, a state's age and the result's
@@ -93,6 +98,11 @@ ARRIVAL_TOLERANCE_RAD = 2e-3
 #: How long a goal waits for the first joint states after start-up (s; a sim_robot
 #: started beside this node takes several seconds to come up on a loaded host).
 STATE_WAIT_S = 15.0
+#: While a goal waits for its first joint states they are polled this often (wall s).
+STATE_POLL_S = 0.002
+#: /joint_states are unsubscribed this long (wall s) after the last motion ended (wall
+#: clock only; checked every DROPPED_POLL_S; parameter ``joint_states_keep``).
+STATES_KEEP_S = 10.0
 #: A new plan starts this far ahead (s; parameter ``start_lead``), on a sample of the
 #: running one: its first window reaches the controller before it starts, which then
 #: switches exactly there.
@@ -216,6 +226,12 @@ class MotionServer(Node):
                             "longer: ./kr6 up --sim-time sets 5 s)",
                 read_only=True, floating_point_range=[
                     FloatingPointRange(from_value=0.001, to_value=10.0)])).value
+        self._states_keep = self.declare_parameter(
+            "joint_states_keep", STATES_KEEP_S, ParameterDescriptor(
+                description="On the wall clock /joint_states are subscribed from a goal on "
+                            "and unsubscribed this long after the last motion ended (s)",
+                read_only=True, floating_point_range=[
+                    FloatingPointRange(from_value=0.0, to_value=3600.0)])).value
         self._kin = Kinematics(tool=tool or None)
         scipy_rotation()  # LIN/CIRC orientations: loaded now, not in the first plan
         self._base_frame = declare_frame_prefix(self) + self._kin.model.base_frame
@@ -231,14 +247,17 @@ class MotionServer(Node):
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._newest_stamp = 0.0
         self._pending_pose: tuple[float, np.ndarray] | None = None
+        self._goals_running = 0
         self._trajectory_pub = self.create_publisher(JointTrajectory,
                                                      names.JTC_JOINT_TRAJECTORY, qos.COMMAND)
         self._plan_pub = self.create_publisher(JointTrajectory, names.PLANNED_TRAJECTORY,
                                                qos.LATCHED)
         self._path_pub = self.create_publisher(Path, names.PLANNED_TOOL_PATH, qos.LATCHED)
-        self._states_sub = self.create_subscription(
-            JointState, names.JOINT_STATES, lambda _data: None, qos.STATE_POLLED, raw=True,
-            callback_group=NotForTheExecutor())
+        self._states_sub = None
+        self._states_used = time.monotonic()
+        self._lazy_states = not self._sim_time
+        if not self._lazy_states:
+            self._subscribe_states()
         self.create_subscription(PoseStamped, names.GOAL_POSE, self._on_goal_pose,
                                  qos.COMMAND)
         self._action = ActionServer(self, ExecuteMotion, names.EXECUTE_MOTION,
@@ -255,6 +274,12 @@ class MotionServer(Node):
         self._memory_timer = self.create_timer(DROPPED_POLL_S, self._poll_memory,
                                                clock=steady_clock())
         self._memory_timer.cancel()
+        self._state_wait_timer = self.create_timer(STATE_POLL_S, self._wait_pending_pose,
+                                                   clock=steady_clock())
+        self._state_wait_timer.cancel()
+        self._states_timer = self.create_timer(DROPPED_POLL_S, self._drop_idle_states,
+                                               clock=steady_clock())
+        self._states_timer.cancel()
         self.get_logger().info(
             f"windows of {(self._period + self._lead) * 1e3:.0f} ms every "
             f"{self._period * 1e3:.0f} ms to {names.JTC_JOINT_TRAJECTORY}, tool "
@@ -269,11 +294,39 @@ class MotionServer(Node):
         now = self.get_clock().now().nanoseconds * 1e-9
         return max(now, self._newest_stamp) if self._sim_time else now
 
+    def _subscribe_states(self) -> None:
+        """Subscribe to /joint_states if not subscribed (they are needed now)."""
+        self._states_used = time.monotonic()
+        if self._states_sub is not None:
+            return
+        self._states_sub = self.create_subscription(
+            JointState, names.JOINT_STATES, lambda _data: None, qos.STATE_POLLED, raw=True,
+            callback_group=NotForTheExecutor())
+        if self._lazy_states:
+            self._states_timer.reset()
+
+    def _drop_idle_states(self) -> None:
+        """Timer (steady, DROPPED_POLL_S): unsubscribe STATES_KEEP_S after the last use."""
+        if self._active is not None or self._pending_pose is not None or \
+                self._goals_running:
+            self._states_used = time.monotonic()
+            return
+        if time.monotonic() - self._states_used < self._states_keep:
+            return
+        self._states_timer.cancel()
+        if self._states_sub is None:
+            return
+        self.destroy_subscription(self._states_sub)
+        self._states_sub = None
+        self._latest = None
+
     def _take_states(self, into: Deviation | None = None) -> None:
         """Take the /joint_states that arrived (polled: holding still costs nothing).
 
         They are folded into the running goal's deviation (or into ``into``).
         """
+        if self._states_sub is None:
+            return
         taken = take_waiting(self._states_sub)
         if not taken:
             return
@@ -287,6 +340,7 @@ class MotionServer(Node):
             into.add([data for data, _info in taken])
 
     def _state_is_recent(self) -> bool:
+        self._subscribe_states()
         self._take_states()
         return (self._latest is not None
                 and self._now() - self._latest[0] <= STATE_MAX_AGE_S)
@@ -354,10 +408,7 @@ class MotionServer(Node):
         """Timer: the next window of the running plan; a plan is done at its end."""
         active = self._active
         if active is None:
-            if self._pending_pose is not None and self._state_is_recent():
-                self._plan_pending_pose()
-            if self._active is None and self._pending_pose is None:
-                self._timer.cancel()
+            self._timer.cancel()
             return
         self._take_states()
         if not active.sent_all:
@@ -439,9 +490,10 @@ class MotionServer(Node):
         except MessageConversionError as exc:
             raise MotionPlanningError("INVALID_GOAL", str(exc)) from None
         if self._active is None and not self._state_is_recent():
-            # Right after start-up: plan it with the first joint states (bounded).
+            # Right after start-up or subscribing: plan it with the first joint states
+            # (bounded).
             self._pending_pose = (time.monotonic() + STATE_WAIT_S, X)
-            self._timer.reset()
+            self._state_wait_timer.reset()
             return
         self._plan_goal_pose(X)
 
@@ -461,16 +513,24 @@ class MotionServer(Node):
         plan = self._planner.plan([MotionSegment.ptp(X_BT=X)], q, v, a)
         self._begin(self._collision_free(plan), t0, names.GOAL_POSE)
 
-    def _plan_pending_pose(self) -> None:
+    def _wait_pending_pose(self) -> None:
+        """Timer (steady, STATE_POLL_S) while a goal pose waits for its first state."""
+        if self._pending_pose is None:
+            self._state_wait_timer.cancel()
+            return
         deadline, X = self._pending_pose
-        self._pending_pose = None
+        if self._active is not None or self._state_is_recent():
+            self._pending_pose = None
+            self._state_wait_timer.cancel()
+            self._guard_goal_pose(lambda: self._plan_goal_pose(X))
+        elif time.monotonic() > deadline:
+            self._pending_pose = None
+            self._state_wait_timer.cancel()
+            self._guard_goal_pose(self._no_states)
 
-        def take() -> None:
-            if time.monotonic() > deadline:
-                raise MotionPlanningError("INVALID_GOAL", f"no {names.JOINT_STATES} within "
-                                          f"{STATE_WAIT_S:.0f} s: is sim_robot running?")
-            self._plan_goal_pose(X)
-        self._guard_goal_pose(take)
+    def _no_states(self) -> None:
+        raise MotionPlanningError("INVALID_GOAL", f"no {names.JOINT_STATES} within "
+                                  f"{STATE_WAIT_S:.0f} s: is sim_robot running?")
 
     # --- action -------------------------------------------------------------------------
     def _on_goal(self, _goal: ExecuteMotion.Goal) -> GoalResponse:
@@ -484,15 +544,20 @@ class MotionServer(Node):
 
     async def _wait_for_state(self) -> None:
         """Bounded wait (wall clock) for fresh joint states (discovery after start-up)."""
-        deadline = time.monotonic() + STATE_WAIT_S
+        started = time.monotonic()
         wall = steady_clock()
-        while time.monotonic() < deadline and not self._state_is_recent():
-            await node_sleep(self, 0.02, wall)
+        while time.monotonic() - started < STATE_WAIT_S and not self._state_is_recent():
+            # Quickly while a fresh subscription matches, then as a wait for start-up.
+            await node_sleep(self, STATE_POLL_S if time.monotonic() - started < 0.1 else 0.02,
+                             wall)
 
     async def _execute(self, goal_handle) -> ExecuteMotion.Result:
+        self._goals_running += 1
         try:
             return await self._run_goal(goal_handle)
         finally:
+            self._goals_running -= 1
+            self._states_used = time.monotonic()
             self._release_memory(after=goal_handle)
 
     async def _run_goal(self, goal_handle) -> ExecuteMotion.Result:

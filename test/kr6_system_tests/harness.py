@@ -44,6 +44,14 @@ def run_cli(env: dict[str, str], *args: str) -> tuple[subprocess.CompletedProces
     return result, time.monotonic() - started
 
 
+def subscribes(node: Any, node_name: str, topic: str) -> bool:
+    """``node_name`` (any namespace) has a subscription on ``topic``, by the graph's
+    endpoint info (``get_subscriber_names_and_types_by_node`` missed a subscription
+    made while the asking node had one on the same topic)."""
+    return any(info.node_name == node_name
+               for info in node.get_subscriptions_info_by_topic(topic))
+
+
 @contextmanager
 def ros_test_session(log_dir: Path, name: str = "kr6_test_client") -> Iterator[RosTestSession]:
     """Lease a domain, init rclpy on it, yield the session; always clean everything up."""

@@ -18,6 +18,7 @@ from kr6_description.ros.conversions import matrix_from_pose, pose_from_matrix
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes, MotionSegment
 from kr6_kinematics.kinematics import Kinematics
+from kr6_system_tests.harness import subscribes
 
 START_TIMEOUT_S = 30.0
 MOTION_TIMEOUT_S = 30.0
@@ -327,3 +328,43 @@ def test_the_planned_tool_path_ends_at_the_goal(stack):
     assert path.header.frame_id == "base_link" and len(path.poses) > 2
     end = matrix_from_pose(path.poses[-1].pose)
     np.testing.assert_allclose(end[:3, 3], X_goal[:3, 3], atol=1e-6)
+
+
+def _reads_joint_states(ros) -> bool:
+    """motion_server subscribes to /joint_states (by the graph)."""
+    return subscribes(ros.node, "motion_server", names.JOINT_STATES)
+
+
+def test_joint_states_are_read_from_a_goal_until_the_robot_idles(ros):
+    """On the wall clock motion_server subscribes to /joint_states only while it needs
+    them: not while idle from its start, from a goal pose on (which it plans from the
+    first state that comes), until joint_states_keep after the motion; the next goal
+    pose subscribes again and moves the robot as the first did."""
+    stack = Stack.__new__(Stack)
+    stack.ros, stack.kin, stack.states = ros, Kinematics(), []
+    stack.procs = {"sim_robot": ros.start("sim_robot"),
+                   "motion_server": ros.start("motion_server",
+                                              ros_args=["-p", "joint_states_keep:=1.0"])}
+    ros.node.create_subscription(JointState, names.JOINT_STATES, stack.states.append,
+                                 qos.STATE)
+    goal_pub = ros.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
+    assert ros.spin_until(lambda: goal_pub.get_subscription_count() > 0 and
+                          len(stack.states) > 10 or
+                          any(not p.alive() for p in stack.procs.values()),
+                          START_TIMEOUT_S), stack.logs()
+    assert ros.spin_until(lambda: "motion_server" in ros.node.get_node_names(),
+                          START_TIMEOUT_S)
+    assert not _reads_joint_states(ros), "subscribed while idle"
+    for dp in ([0.05, -0.05, -0.05], [-0.05, 0.05, 0.05]):
+        X_goal = _target(stack, dp)
+        goal_pub.publish(PoseStamped(pose=pose_from_matrix(X_goal)))
+        assert ros.spin_until(lambda: _reads_joint_states(ros), SETTLE_TIMEOUT_S), \
+            stack.logs()
+
+        def settled(X_goal=X_goal) -> bool:
+            return np.linalg.norm(stack.tool0()[:3, 3] - X_goal[:3, 3]) <= \
+                SETTLE_POSITION_TOL_M
+        assert ros.spin_until(settled, SETTLE_TIMEOUT_S), stack.logs()
+        assert ros.spin_until(lambda: not _reads_joint_states(ros), SETTLE_TIMEOUT_S), \
+            "still subscribed after joint_states_keep"
+    assert all(p.alive() for p in stack.procs.values()), stack.logs()

@@ -67,7 +67,8 @@ ROOT_CONTRACT = {
     "motion_server": {
         "publishers": {"/joint_trajectory_controller/joint_trajectory",
                        "/kr6/planned_trajectory", "/kr6/planned_tool_path"},
-        "subscriptions": {"/joint_states", "/kr6/goal_pose"},
+        # /joint_states only from a goal on (STATES_KEEP_S after the last motion)
+        "subscriptions": {"/kr6/goal_pose"},
         "action_servers": {"/kr6/execute_motion"}},
 }
 

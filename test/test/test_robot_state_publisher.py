@@ -17,6 +17,7 @@ from kr6_description.dh import dh_chain
 from kr6_description.poses import pose_from_position_quaternion
 from kr6_description.ros import names, qos
 from kr6_kinematics.kinematics import Kinematics
+from kr6_system_tests.harness import subscribes
 
 RECEIVE_TIMEOUT_S = 20.0
 FRAME_TOL = 1e-12
@@ -206,8 +207,7 @@ def _tf_from_every_state(ros, proc, pub, tf: TfListener, first: int, rng) -> int
 
 def _subscribes_joint_states(ros) -> bool:
     """robot_state_publisher subscribes to /joint_states (by the graph)."""
-    topics = ros.node.get_subscriber_names_and_types_by_node("robot_state_publisher", "/")
-    return any(name == names.JOINT_STATES for name, _types in topics)
+    return subscribes(ros.node, "robot_state_publisher", names.JOINT_STATES)
 
 
 def test_joint_states_are_read_only_while_tf_has_a_reader(ros):
@@ -223,6 +223,7 @@ def test_joint_states_are_read_only_while_tf_has_a_reader(ros):
     # Up and discovered: its latched /tf_static received, its /tf writer in the graph
     # (announced with every endpoint it has, a /joint_states reader included).
     assert ros.spin_until(lambda: bool(static) and ros.node.count_publishers(names.TF) == 1
+                          and "robot_state_publisher" in ros.node.get_node_names()
                           or not proc.alive(), RECEIVE_TIMEOUT_S), proc.tail()
     for k in range(UNHEARD):
         pub.publish(_stamped_state(k, np.zeros(6)))
