@@ -31,7 +31,8 @@ Services: ``/kr6/sim/reset`` (std_srvs/Trigger), ``/kr6/sim/set_state``
 physics steps of a lock-step sim, Gazebo's WorldControl multi_step).
 
 Clocks: ``realtime`` (wall-paced by absolute time: after a host stall it runs the
-missed steps back to back, never skipping one, and counts the stall), ``fast`` (as fast
+missed steps back to back, never skipping one, and counts the stall; the physics thread
+takes the command topics itself at each wake-up, before its steps), ``fast`` (as fast
 as possible; the physics thread takes the command topics itself between bursts, so a
 busy executor never lets simulated time run past a command) and ``lockstep`` (each
 command advances ``lockstep_steps`` physics steps, then publishes: the same inputs give
@@ -239,13 +240,13 @@ class SimRobot(Node):
         self._jtc_state_pub = self.create_publisher(
             JointTrajectoryControllerState, names.JTC_CONTROLLER_STATE, qos.STATE)
         command_qos = qos.LOCKSTEP_COMMAND if self._clock_mode == "lockstep" else qos.COMMAND
-        # The fast clock's physics thread takes the command topics itself
-        # (:meth:`_take_commands`); the executor, on the other clocks.
-        fast = self._clock_mode == "fast"
-        commands = NotForTheExecutor() if fast else None
+        # The physics thread takes the command topics itself (:meth:`_take_commands`);
+        # the executor in lock-step, where each command steps the simulation.
+        threaded = self._clock_mode != "lockstep"
+        commands = NotForTheExecutor() if threaded else None
         self._effort_sub = self.create_subscription(
-            Float64MultiArray, names.EFFORT_COMMAND, self._on_effort, command_qos, raw=fast,
-            callback_group=commands)
+            Float64MultiArray, names.EFFORT_COMMAND, self._on_effort, command_qos,
+            raw=threaded, callback_group=commands)
         self._trajectory_sub = self.create_subscription(
             JointTrajectory, names.JTC_JOINT_TRAJECTORY, self._on_trajectory, qos.COMMAND,
             raw=True, callback_group=commands)
@@ -816,15 +817,22 @@ class SimRobot(Node):
         self._publish_burst(staged)
 
     def _take_commands(self) -> None:
-        """Fast clock: the trajectories and effort commands that arrived, applied now
-        (physics thread, between two bursts: at most ``FAST_PUBLISH_BURST`` publish
+        """The trajectories and effort commands that arrived, applied now (physics
+        thread, lock not held): on the realtime clock at each wake-up, before its steps
+        (as ros2_controllers' update() reads the topic's realtime buffer: a command
+        takes effect at the next update, here at most ``wake_period`` after it came);
+        on the fast clock between two bursts (at most ``FAST_PUBLISH_BURST`` publish
         periods of simulated time after they arrived).
 
-        Not left to the executor, which shares the GIL with this flat-out loop: now and
-        then it ran the callback hundreds of ms of wall time after DDS had delivered
-        and acknowledged the message (seconds of simulated time: in test_sim_time the
-        robot missed motion_server's windows and left the path by up to 735 mm).
-        Taken here, the simulation waits for them instead.
+        Not left to the executor. In fast mode it shares the GIL with this flat-out
+        loop: now and then it ran the callback hundreds of ms of wall time after DDS had
+        delivered and acknowledged the message (seconds of simulated time: in
+        test_sim_time the robot missed motion_server's windows and left the path by up
+        to 735 mm); taken here, the simulation waits for them instead. In realtime an
+        executor wake-up per command, with its wait set of every service of the node
+        rebuilt in Python, cost more than taking the command (py-spy of the milling
+        program: the executor's wait 30 % of sim_robot's GIL time, its callbacks' work
+        14 %; ``./kr6 bench motion``).
         """
         for data, _info in take_waiting(self._trajectory_sub):
             self._on_trajectory(data)
@@ -860,6 +868,7 @@ class SimRobot(Node):
             timing.lags.append(max(lag, 0.0))
             if len(timing.lags) > 100_000:
                 del timing.lags[:50_000]
+            self._take_commands()
             for _ in range(self._publishes_per_wake):
                 with self._lock:
                     self._physics_steps(every)
