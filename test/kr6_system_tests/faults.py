@@ -258,9 +258,9 @@ def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
     received ``record_s`` of /joint_states since the recorder's /joint_states matched on
     both sides, recover, compare.
 
-    Matched: the recorder's reader says so in its log, and sim_robot's writer counts one
-    reader more in /kr6/sim/status (``joint_states_subscribers``; a state written before
-    that never reaches the recorder). Under load the recorder's subscription was in the
+    Matched: the recorder's reader says so in its log, and sim_robot's writer counts every
+    reader in the graph in /kr6/sim/status (``joint_states_subscribers``; a state written
+    before that never reaches the recorder). Under load the recorder's subscription was in the
     graph 2.3 s before it matched, and a bag that had recorded 1.5 s of the 3 failed the
     check of its size.
     """
@@ -275,8 +275,13 @@ def kill_recorder_and_recover(session, log: JointStateLog, bag: Path,
         before = readers[-1]
         recorder = session.start("kr6_record", args=[str(bag)])
         matched = f"{names.resolve(names.JOINT_STATES)}: 1 publisher(s) matched"
-        ok = session.spin_until(lambda: (matched in recorder.tail(400) and readers[-1] > before)
-                                or not recorder.alive(), START_TIMEOUT_S)
+        # sim_robot's writer has matched every /joint_states subscription in the graph
+        # (robot_state_publisher subscribes too once the recorder reads /tf, and
+        # motion_server only while it moves: a count that grew is not the recorder's).
+        ok = session.spin_until(lambda: (
+            matched in recorder.tail(400) and readers[-1] > before and
+            readers[-1] >= session.node.count_subscribers(names.JOINT_STATES))
+            or not recorder.alive(), START_TIMEOUT_S)
     finally:
         session.node.destroy_subscription(status_sub)
     if not ok or not recorder.alive():
