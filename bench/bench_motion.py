@@ -162,10 +162,11 @@ def main() -> None:
                          "bare rclpy node", IDLE_CPU_TARGET)
         print(f"idle: whole stack {idle / floor:.2f}x the floor of its data path "
               f"({floor * 100:.1f} %); no one subscribes to {names.TF}, so no one to "
-              f"{names.JOINT_STATES}")
+              f"{names.resolve(names.JOINT_STATES)}")
 
         print(f"\n== the milling program, no one reading {names.TF} (CPU; the stack "
-              f"alone: this client does not subscribe to {names.JOINT_STATES} either) ==")
+              f"alone: this client does not subscribe to {names.resolve(names.JOINT_STATES)} "
+              f"either) ==")
         alone: dict = {}
         shares = cpu_shares(procs, lambda _s: alone.update(
             outcome=run_program(node, executor, program)), 0.0)
@@ -175,7 +176,8 @@ def main() -> None:
         if not spin_until(executor, lambda: node.count_subscribers(names.JOINT_STATES) == 0,
                           READY_TIMEOUT_S):
             print(f"(still {node.count_subscribers(names.JOINT_STATES)} readers of "
-                  f"{names.JOINT_STATES} {READY_TIMEOUT_S:.0f} s after the program)")
+                  f"{names.resolve(names.JOINT_STATES)} {READY_TIMEOUT_S:.0f} s after the "
+                  f"program)")
         tf_seen = [0]
 
         def count_tf(_data: bytes) -> None:

@@ -98,8 +98,10 @@ ARRIVAL_TOLERANCE_RAD = 2e-3
 #: How long a goal waits for the first joint states after start-up (s; a sim_robot
 #: started beside this node takes several seconds to come up on a loaded host).
 STATE_WAIT_S = 15.0
-#: While a goal waits for its first joint states they are polled this often (wall s).
+#: While a goal waits for its first joint states they are polled this often (wall s),
+#: for STATE_QUICK_POLL_S (a fresh subscription matches in a few ms), then every 20 ms.
 STATE_POLL_S = 0.002
+STATE_QUICK_POLL_S = 0.1
 #: /joint_states are unsubscribed this long (wall s) after the last motion ended (wall
 #: clock only; checked every DROPPED_POLL_S; parameter ``joint_states_keep``).
 STATES_KEEP_S = 10.0
@@ -306,7 +308,8 @@ class MotionServer(Node):
             self._states_timer.reset()
 
     def _drop_idle_states(self) -> None:
-        """Timer (steady, DROPPED_POLL_S): unsubscribe STATES_KEEP_S after the last use."""
+        """Timer (steady, DROPPED_POLL_S): unsubscribe ``joint_states_keep`` after the
+        last use (a running motion, a pending pose or a goal count as using them)."""
         if self._active is not None or self._pending_pose is not None or \
                 self._goals_running:
             self._states_used = time.monotonic()
@@ -547,9 +550,8 @@ class MotionServer(Node):
         started = time.monotonic()
         wall = steady_clock()
         while time.monotonic() - started < STATE_WAIT_S and not self._state_is_recent():
-            # Quickly while a fresh subscription matches, then as a wait for start-up.
-            await node_sleep(self, STATE_POLL_S if time.monotonic() - started < 0.1 else 0.02,
-                             wall)
+            quick = time.monotonic() - started < STATE_QUICK_POLL_S
+            await node_sleep(self, STATE_POLL_S if quick else 0.02, wall)
 
     async def _execute(self, goal_handle) -> ExecuteMotion.Result:
         self._goals_running += 1
@@ -557,7 +559,6 @@ class MotionServer(Node):
             return await self._run_goal(goal_handle)
         finally:
             self._goals_running -= 1
-            self._states_used = time.monotonic()
             self._release_memory(after=goal_handle)
 
     async def _run_goal(self, goal_handle) -> ExecuteMotion.Result:

@@ -38,10 +38,11 @@ ACCEL_TOL = 1.05
 
 
 class Stack:
-    def __init__(self, ros) -> None:
+    def __init__(self, ros, motion_args: list[str] | None = None) -> None:
         self.ros = ros
-        self.procs = {name: ros.start(name) for name in
-                      ("sim_robot", "kinematics_server", "motion_server")}
+        self.procs = {name: ros.start(name, ros_args=motion_args
+                                      if name == "motion_server" else None)
+                      for name in ("sim_robot", "kinematics_server", "motion_server")}
         self.kin = Kinematics()
         self.states: list[JointState] = []
         ros.node.create_subscription(JointState, names.JOINT_STATES, self.states.append,
@@ -340,24 +341,13 @@ def test_joint_states_are_read_from_a_goal_until_the_robot_idles(ros):
     them: not while idle from its start, from a goal pose on (which it plans from the
     first state that comes), until joint_states_keep after the motion; the next goal
     pose subscribes again and moves the robot as the first did."""
-    stack = Stack.__new__(Stack)
-    stack.ros, stack.kin, stack.states = ros, Kinematics(), []
-    stack.procs = {"sim_robot": ros.start("sim_robot"),
-                   "motion_server": ros.start("motion_server",
-                                              ros_args=["-p", "joint_states_keep:=1.0"])}
-    ros.node.create_subscription(JointState, names.JOINT_STATES, stack.states.append,
-                                 qos.STATE)
-    goal_pub = ros.node.create_publisher(PoseStamped, names.GOAL_POSE, qos.COMMAND)
-    assert ros.spin_until(lambda: goal_pub.get_subscription_count() > 0 and
-                          len(stack.states) > 10 or
-                          any(not p.alive() for p in stack.procs.values()),
-                          START_TIMEOUT_S), stack.logs()
+    stack = Stack(ros, motion_args=["-p", "joint_states_keep:=1.0"])
     assert ros.spin_until(lambda: "motion_server" in ros.node.get_node_names(),
                           START_TIMEOUT_S)
     assert not _reads_joint_states(ros), "subscribed while idle"
     for dp in ([0.05, -0.05, -0.05], [-0.05, 0.05, 0.05]):
         X_goal = _target(stack, dp)
-        goal_pub.publish(PoseStamped(pose=pose_from_matrix(X_goal)))
+        stack.goal_pub.publish(PoseStamped(pose=pose_from_matrix(X_goal)))
         assert ros.spin_until(lambda: _reads_joint_states(ros), SETTLE_TIMEOUT_S), \
             stack.logs()
 
