@@ -123,7 +123,7 @@ def test_the_root_stack_keeps_the_contract_names(ros):
     static: dict[str, tuple[str, np.ndarray]] = {}
     ros.node.create_subscription(TFMessage, names.TF_STATIC, lambda m: static.update(
         {t.child_frame_id: (t.header.frame_id, _transform(t)) for t in m.transforms}),
-        qos.TF_STATIC)
+        qos.TF_STATIC_LISTENER)
 
     def complete() -> bool:
         return all(_contains(_endpoints(ros.node, n, "/"), want)
@@ -164,7 +164,7 @@ class Cell:
         self.static: dict[str, tuple[str, np.ndarray]] = {}
         self.tf: dict[str, tuple[str, np.ndarray]] = {}
         ros.node.create_subscription(TFMessage, names.TF_STATIC, self._on_static,
-                                     qos.TF_STATIC)
+                                     qos.TF_STATIC_LISTENER)
         ros.node.create_subscription(TFMessage, names.TF, self._on_tf, qos.TF)
         ok = ros.spin_until(lambda: self.ready() or not self.alive(), START_TIMEOUT_S)
         assert ok and self.alive(), f"not ready: {'; '.join(self.missing())}\n{self.logs()}"

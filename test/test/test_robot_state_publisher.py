@@ -50,7 +50,7 @@ class TfListener:
         self.tf_count = 0
         self.tf_sub = ros.node.create_subscription(TFMessage, names.TF, self._on_tf, qos.TF)
         ros.node.create_subscription(TFMessage, names.TF_STATIC, self._on_static,
-                                     qos.TF_STATIC)
+                                     qos.TF_STATIC_LISTENER)
 
     def _on_static(self, msg: TFMessage) -> None:
         self.static.update({t.child_frame_id: (t.header.frame_id, _pose(t.transform))
@@ -219,7 +219,7 @@ def test_joint_states_are_read_only_while_tf_has_a_reader(ros):
     proc = ros.start("robot_state_publisher", ros_args=["-p", f"tool:={TOOL}"])
     pub = ros.node.create_publisher(JointState, names.JOINT_STATES, qos.STATE_CONSUMER)
     static: list[TFMessage] = []
-    ros.node.create_subscription(TFMessage, names.TF_STATIC, static.append, qos.TF_STATIC)
+    ros.node.create_subscription(TFMessage, names.TF_STATIC, static.append, qos.TF_STATIC_LISTENER)
     # Up and discovered: its latched /tf_static received, its /tf writer in the graph
     # (announced with every endpoint it has, a /joint_states reader included).
     assert ros.spin_until(lambda: bool(static) and ros.node.count_publishers(names.TF) == 1

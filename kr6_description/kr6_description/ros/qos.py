@@ -20,6 +20,13 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 #: /tf_static: tf2_ros's StaticBroadcasterQoS (latched, depth 1).
 TF_STATIC = LATCHED
 
+#: Readers of /tf_static: tf2_ros's StaticListenerQoS (transient local, depth 100). Every
+#: robot_state_publisher of a cell latches its own message on the one topic; a reader of
+#: depth 1 keeps only the last that arrived before it took (under load it lost robot1's).
+TF_STATIC_LISTENER = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 #: /tf: tf2_ros's DynamicBroadcasterQoS (reliable, volatile), but depth 1000 instead of
 #: 100: /tf comes at the /joint_states rate (1 kHz, or the fast sim's ~10 kHz), and a
 #: reliable keep-last writer drops what a stalled reader has not acknowledged in time.
