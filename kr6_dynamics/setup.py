@@ -13,7 +13,7 @@ setup(
     # sim_robot's physics step in C (ABA, RNEA, the integrators): physics.py says why.
     ext_modules=[Extension("kr6_dynamics._physics_kernel",
                            ["kr6_dynamics/_physics_kernel.c"],
-                           extra_compile_args=["-O2", "-fno-fast-math"])],
+                           extra_compile_args=["-O2", "-fno-fast-math", "-ffp-contract=off"])],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="kr6 developers",

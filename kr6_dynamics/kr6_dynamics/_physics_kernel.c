@@ -17,6 +17,13 @@
  * state the float64 (12,) array [q; v] and drive the float64 (6,) array the steps
  * write (held, with their buffers, for the life of the Chain).
  * Agreement with Pinocchio's aba and rnea: kr6_dynamics/test/test_physics_kernel.py.
+ *
+ * Also the joint_trajectory_controller's per-step sampling (evaluate, track_steps): the
+ * Python of TrajectoryController.reference_at cost sim_robot some 23 us per step at
+ * 1 kHz while a trajectory runs (bench/bench_motion.py, the milling program's CPU);
+ * track_steps runs the steps that need no decision of Python, with the same operations
+ * (the sampler evaluates through the same evaluate; compiled without FMA contraction),
+ * so its steps equal the Python path's bit for bit (kr6_dynamics/test/test_joint_trajectory.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -413,6 +420,95 @@ static void servo(const Chain *c, const double *ref_qv, const double *ref_a,
             tau[i] += tau_ff[i];
 }
 
+/* -- the joint_trajectory_controller's sampling ------------------------------------------ */
+
+#define PACKED (4 * N)                  /* [q; v; a; tau_ff] */
+#define MATRIX (6 * PACKED)             /* a segment's (6, 24) power-basis matrix */
+
+/* packed = sum_p s^p matrix[p] by Horner's rule (TrajectorySampler._evaluate). */
+static void evaluate(double s, const double *matrix, double *packed)
+{
+    for (int j = 0; j < PACKED; j++) {
+        double y = matrix[5 * PACKED + j];
+        for (int p = 4; p >= 0; p--)
+            y = y * s + matrix[p * PACKED + j];
+        packed[j] = y;
+    }
+}
+
+/* Python's min(max(x, 0.0), hi) for floats. */
+static inline double clamp_s(double x, double hi)
+{
+    double m = 0.0 > x ? 0.0 : x;
+    return hi < m ? hi : m;
+}
+
+typedef struct {
+    double t0, dt, start, seg_t0, t_stop;
+    long steps0, k, chunk_first, n_points, n_chunk;
+    const double *times, *matrix, *chunk_t0, *chunk, *limits, *tol, *gains;
+    double *packed;
+} Track;
+
+/* Steps of TrajectoryController.reference_at + servo_steps(1) while no step needs its
+ * Python: stops before a step that would start a queued trajectory (t >= t_stop), finish
+ * the trajectory, enter a segment outside the chunk, violate a path tolerance or
+ * diverge. Returns the steps run; tr->k the segment, *clamped the clamped references. */
+static long track(Chain *c, Track *tr, long count, long *clamped, int *result)
+{
+    const double *x = c->x, *times = tr->times;
+    double tau[N];
+    long done = 0;
+    *clamped = 0;
+    *result = c->beyond;
+    while (done < count) {
+        double t = tr->t0 + (double)(tr->steps0 + done) * tr->dt;
+        if (t >= tr->t_stop)
+            break;
+        double local = t - tr->start;
+        if (local >= times[tr->n_points - 1])
+            break;
+        long k = tr->k;
+        if (local < (k > 0 ? times[k - 1] : -INFINITY))
+            break;
+        while (local >= times[k])
+            k++;
+        if (k != tr->k) {
+            long j = k - tr->chunk_first;
+            if (j < 0 || j >= tr->n_chunk)
+                break;
+            tr->k = k;
+            tr->seg_t0 = tr->chunk_t0[j];
+            tr->matrix = tr->chunk + j * MATRIX;
+        }
+        double *ref = tr->packed;
+        evaluate(clamp_s(t - tr->seg_t0, tr->start + times[k] - tr->seg_t0), tr->matrix, ref);
+        if (tr->tol) {
+            int bad = 0;
+            for (int i = 0; i < 2 * N; i++)
+                bad |= tr->tol[i] > 0.0 && fabs(ref[i] - x[i]) > tr->tol[i];
+            if (bad)
+                break;
+        }
+        const double *q_min = tr->limits, *q_max = tr->limits + N;
+        int out = 0;
+        for (int i = 0; i < N; i++)
+            out |= ref[i] < q_min[i] || ref[i] > q_max[i];
+        if (out) {
+            for (int i = 0; i < N; i++)
+                ref[i] = ref[i] < q_min[i] ? q_min[i] : (ref[i] > q_max[i] ? q_max[i] : ref[i]);
+            ++*clamped;
+        }
+        servo(c, ref, ref + 2 * N, ref + 3 * N, tr->gains, tau);
+        int r = step(c, tau, tr->dt);
+        if (r < 0)
+            break;
+        *result = r;
+        done++;
+    }
+    return done;
+}
+
 /* -- Python ---------------------------------------------------------------------------- */
 
 /* A writable C-contiguous float64 buffer of n values. */
@@ -634,6 +730,123 @@ static PyObject *Chain_servo_steps(Chain *self, PyObject *const *args, Py_ssize_
     return Py_BuildValue("(li)", done, result);
 }
 
+/* A C-contiguous float64 buffer of any length; *n its number of values. */
+static int get_array(PyObject *obj, Py_buffer *view, Py_ssize_t *n, int writable,
+                     const char *what)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
+        return -1;
+    if (view->itemsize != sizeof(double) || !view->format || strcmp(view->format, "d") != 0) {
+        PyErr_Format(PyExc_ValueError, "%s: expected a contiguous float64 array", what);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / (Py_ssize_t)sizeof(double);
+    return 0;
+}
+
+/* evaluate(s, matrix, out): the reference [q; v; a; tau_ff] (24,) at s (s) into the
+ * segment, from its (6, 24) power-basis matrix. */
+static PyObject *kernel_evaluate(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)module;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "evaluate(s, matrix, out)");
+        return NULL;
+    }
+    double s = PyFloat_AsDouble(args[0]);
+    if (s == -1.0 && PyErr_Occurred())
+        return NULL;
+    Py_buffer m, o;
+    if (get_buffer(args[1], &m, MATRIX, 0, "matrix") < 0)
+        return NULL;
+    if (get_buffer(args[2], &o, PACKED, 1, "out") < 0) {
+        PyBuffer_Release(&m);
+        return NULL;
+    }
+    evaluate(s, m.buf, o.buf);
+    PyBuffer_Release(&m);
+    PyBuffer_Release(&o);
+    Py_RETURN_NONE;
+}
+
+/* track_steps(count, t0, steps0, dt, start, times, k, seg_t0, matrix, chunk_first,
+ * chunk_t0, chunk, packed, limits, tol or None, t_stop, gains) -> (steps run, segment,
+ * clamped references, last step's result): see track(). */
+static PyObject *Chain_track_steps(Chain *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (!ready(self))
+        return NULL;
+    if (nargs != 17) {
+        PyErr_SetString(PyExc_TypeError, "track_steps(count, t0, steps0, dt, start, times, "
+                        "k, seg_t0, matrix, chunk_first, chunk_t0, chunk, packed, limits, "
+                        "tol, t_stop, gains)");
+        return NULL;
+    }
+    Track tr;
+    long count = PyLong_AsLong(args[0]);
+    tr.t0 = PyFloat_AsDouble(args[1]);
+    tr.steps0 = PyLong_AsLong(args[2]);
+    tr.dt = PyFloat_AsDouble(args[3]);
+    tr.start = PyFloat_AsDouble(args[4]);
+    tr.k = PyLong_AsLong(args[6]);
+    tr.seg_t0 = PyFloat_AsDouble(args[7]);
+    tr.chunk_first = PyLong_AsLong(args[9]);
+    tr.t_stop = PyFloat_AsDouble(args[15]);
+    if (PyErr_Occurred())
+        return NULL;
+    /* times, matrix, chunk_t0, chunk, packed, limits, tol, gains */
+    const int at[8] = {5, 8, 10, 11, 12, 13, 14, 16};
+    const char *names[8] = {"times", "matrix", "chunk_t0", "chunk", "packed", "limits",
+                            "tol", "gains"};
+    const Py_ssize_t want[8] = {-1, MATRIX, -1, -1, PACKED, 2 * N, 2 * N, 2 * N};
+    Py_buffer b[8];
+    Py_ssize_t len[8];
+    int have[8] = {0};
+    int ok = 1;
+    for (int j = 0; j < 8 && ok; j++) {
+        if (j == 6 && args[at[j]] == Py_None)
+            continue;
+        if (get_array(args[at[j]], &b[j], &len[j], j == 4, names[j]) < 0) {
+            ok = 0;
+            break;
+        }
+        have[j] = 1;
+        if (want[j] >= 0 && len[j] != want[j]) {
+            PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", names[j],
+                         want[j], len[j]);
+            ok = 0;
+        }
+    }
+    if (ok && (len[3] != len[2] * MATRIX || tr.k < 0 || tr.k >= len[0] || len[0] < 1)) {
+        PyErr_SetString(PyExc_ValueError, "track_steps: chunk, chunk_t0, times or k do not "
+                        "fit together");
+        ok = 0;
+    }
+    PyObject *value = NULL;
+    if (ok) {
+        tr.times = b[0].buf;
+        tr.n_points = len[0];
+        tr.matrix = b[1].buf;
+        tr.chunk_t0 = b[2].buf;
+        tr.n_chunk = len[2];
+        tr.chunk = b[3].buf;
+        tr.packed = b[4].buf;
+        tr.limits = b[5].buf;
+        tr.tol = have[6] ? b[6].buf : NULL;
+        tr.gains = b[7].buf;
+        long clamped;
+        int result;
+        long done = track(self, &tr, count, &clamped, &result);
+        value = Py_BuildValue("(llli)", done, tr.k, clamped, result);
+    }
+    for (int j = 0; j < 8; j++)
+        if (have[j])
+            PyBuffer_Release(&b[j]);
+    return value;
+}
+
 static PyObject *Chain_set_beyond(Chain *self, PyObject *arg)
 {
     int flag = PyObject_IsTrue(arg);
@@ -654,6 +867,11 @@ static PyMethodDef Chain_methods[] = {
     {"servo_steps", (PyCFunction)(void (*)(void))Chain_servo_steps, METH_FASTCALL,
      "servo_steps(count, ref_qv, ref_a, tau_ff, gains, dt) -> (steps run, last step's "
      "result): computed-torque steps toward a constant reference."},
+    {"track_steps", (PyCFunction)(void (*)(void))Chain_track_steps, METH_FASTCALL,
+     "track_steps(count, t0, steps0, dt, start, times, k, seg_t0, matrix, chunk_first, "
+     "chunk_t0, chunk, packed, limits, tol, t_stop, gains) -> (steps run, segment, "
+     "clamped references, last step's result): the trajectory controller's steps that "
+     "need no Python."},
     {"set_beyond", (PyCFunction)Chain_set_beyond, METH_O,
      "set_beyond(flag): whether the state is beyond a limit (after a reset)."},
     {NULL, NULL, 0, NULL}
@@ -672,11 +890,20 @@ static PyTypeObject ChainType = {
     .tp_methods = Chain_methods,
 };
 
+static PyMethodDef module_methods[] = {
+    {"evaluate", (PyCFunction)(void (*)(void))kernel_evaluate, METH_FASTCALL,
+     "evaluate(s, matrix, out): [q; v; a; tau_ff] (24,) at s from a segment's (6, 24) "
+     "power-basis matrix (Horner), into out."},
+    {NULL, NULL, 0, NULL}
+};
+
 static struct PyModuleDef physics_module = {
     .m_base = PyModuleDef_HEAD_INIT,
     .m_name = "_physics_kernel",
-    .m_doc = "ABA, RNEA and the fixed physics step of kr6_dynamics.physics in C.",
+    .m_doc = "ABA, RNEA, the fixed physics step of kr6_dynamics.physics and the "
+             "trajectory controller's sampling in C.",
     .m_size = -1,
+    .m_methods = module_methods,
 };
 
 PyMODINIT_FUNC PyInit__physics_kernel(void)

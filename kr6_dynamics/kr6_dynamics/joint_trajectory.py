@@ -34,13 +34,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from kr6_dynamics._physics_kernel import evaluate
 from kr6_dynamics.servo import N_JOINTS, Reference
 from kr6_kinematics.motion_profile import (ProfileError, calculate, make_stop_input,
                                            sample_phases)
+
+if TYPE_CHECKING:
+    from kr6_dynamics.physics import PhysicsStepper
 
 #: FollowJointTrajectory result codes (control_msgs/action/FollowJointTrajectory).
 SUCCESSFUL = "SUCCESSFUL"
@@ -366,8 +370,10 @@ class TrajectorySampler:
 
     ``t_before`` (s) and ``q, v, a`` the state the trajectory starts from (the segment
     before its first point). The segment in use is converted once into a (6, 24)
-    power-basis matrix, so a sample costs one (6,) @ (6, 24) product written into the
-    Reference's packed ``[q; v; a; tau_ff]``. Between points the matrices of
+    power-basis matrix, so a sample costs one evaluation of it (Horner's rule, in C:
+    :func:`kr6_dynamics._physics_kernel.evaluate`, which the C steps of
+    :meth:`native_steps` use too) written into the Reference's packed
+    ``[q; v; a; tau_ff]``. Between points the matrices of
     :data:`SEGMENT_CHUNK` segments are computed at once when the first of them is entered
     (:func:`segment_matrices`; the same numbers as one at a time, tested): a streamed
     window has a point every few ms, and one segment at a time cost sim_robot a quarter
@@ -384,12 +390,12 @@ class TrajectorySampler:
         self._packed = np.zeros(4 * N_JOINTS)
         self.reference = Reference(self._packed)
         self._matrix = np.zeros((6, 4 * N_JOINTS))
-        self._basis = np.ones(6)
         self._segment = -2
         self._seg_t0 = 0.0
         self.index = 0
         self._chunk_first = 0
         self._chunk_t0: list[float] = []
+        self._chunk_t0_array = np.zeros(0)
         self._chunk = np.zeros((0, 6, 4 * N_JOINTS))
 
     @property
@@ -405,6 +411,7 @@ class TrajectorySampler:
                 last = min(k + SEGMENT_CHUNK, len(self.points.t))
                 self._chunk_t0, self._chunk = segment_matrices(self.points, self.start, k,
                                                                last)
+                self._chunk_t0_array = np.array(self._chunk_t0)
                 self._chunk_first, j = k, 0
             self._matrix = self._chunk[j]
             self._seg_t0 = self._chunk_t0[j]
@@ -456,7 +463,7 @@ class TrajectorySampler:
             return 1, packed
         k = int(np.searchsorted(p.t, t - self.start, side="right"))
         seg_t0, matrix = self.segment_matrix(k)
-        self._evaluate(t, k, seg_t0, matrix, np.ones(6), packed)
+        self._evaluate(t, k, seg_t0, matrix, packed)
         return 0, packed
 
     def _pack_last(self, packed: np.ndarray) -> None:
@@ -468,16 +475,11 @@ class TrajectorySampler:
         packed[2 * n:3 * n] = p.a[-1]
 
     def _evaluate(self, t: float, k: int, seg_t0: float, matrix: np.ndarray,
-                  basis: np.ndarray, packed: np.ndarray) -> None:
+                  packed: np.ndarray) -> None:
         """[q; v; a; tau_ff] at time t on segment k (starting at ``seg_t0``, power-basis
-        ``matrix``) into ``packed``; ``basis`` (6,) with basis[0] = 1 is scratch."""
-        s = min(max(t - seg_t0, 0.0), self.start + self.points.t[k] - seg_t0)
-        basis[1] = s
-        basis[2] = s * s
-        basis[3] = basis[2] * s
-        basis[4] = basis[3] * s
-        basis[5] = basis[4] * s
-        np.matmul(basis, matrix, out=packed)
+        ``matrix``) into ``packed``."""
+        evaluate(min(max(t - seg_t0, 0.0), self.start + self.points.t[k] - seg_t0), matrix,
+                 packed)
 
     def sample(self, t: float) -> bool:
         """Write the reference at time t into :attr:`reference`; True once past the end.
@@ -501,8 +503,33 @@ class TrajectorySampler:
         self.index = k
         if k != self._segment:
             self._enter(k)
-        self._evaluate(t, k, self._seg_t0, self._matrix, self._basis, self._packed)
+        self._evaluate(t, k, self._seg_t0, self._matrix, self._packed)
         return False
+
+    def native_steps(self, physics: PhysicsStepper, count: int, limits: np.ndarray,
+                     tol: np.ndarray | None, t_stop: float, gains: np.ndarray
+                     ) -> tuple[int, int]:
+        """Up to ``count`` steps of ``physics`` (servo toward :meth:`sample`, clamped to
+        ``limits`` [q_min; q_max] (12,) rad), run by the kernel without Python between
+        them; it stops before a step that reaches ``t_stop`` (s), the end of the
+        trajectory, a segment past the chunk of matrices, a violation of the path
+        tolerances ``tol`` [position; velocity] (12,) (None: not checked) or a
+        divergence, which the caller runs the Python way. Returns (steps run, references
+        clamped); the sampler is left as :meth:`sample` leaves it.
+        """
+        k = self.index
+        if self._segment != k or k >= len(self.points.t):
+            return 0, 0
+        done, k_new, clamped = physics.track_steps(
+            count, self.start, self.points.t, k, self._seg_t0, self._matrix,
+            self._chunk_first, self._chunk_t0_array, self._chunk, self._packed, limits,
+            tol, t_stop, gains)
+        if k_new != k:
+            j = k_new - self._chunk_first
+            self._matrix = self._chunk[j]
+            self._seg_t0 = self._chunk_t0[j]
+            self.index = self._segment = k_new
+        return done, clamped
 
 
 def stop_trajectory(q: np.ndarray, v: np.ndarray, a: np.ndarray, a_max: np.ndarray,
@@ -573,6 +600,8 @@ class TrajectoryController:
         self.reference = self._hold
         self._stopping = False
         self._error = np.zeros(2 * N_JOINTS)
+        self._limits = np.concatenate([self.q_min, self.q_max])
+        self._path_tol: tuple[Goal | None, np.ndarray | None] = (None, None)
         #: Trajectories waiting for their start, earliest first (each runs from its start
         #: until the next one's).
         self._queue: list[tuple[TrajectoryPoints, Goal | None]] = []
@@ -736,6 +765,33 @@ class TrajectoryController:
             self.clamped_steps += 1
         self.reference = ref
         return ref
+
+    def native_steps(self, physics: PhysicsStepper, count: int, gains: np.ndarray) -> int:
+        """Up to ``count`` steps of :meth:`reference_at` followed by
+        ``physics.servo_steps(1, ...)`` with ``gains``, run by the C kernel while no step
+        needs a decision of this class (``physics`` native, a trajectory running, no start
+        of a queued one, no end, no tolerance violated); returns the steps run (0 ..
+        count). The caller runs the next step the Python way: the same numbers either
+        way (``test_joint_trajectory.py``), the Python a quarter of sim_robot's CPU
+        while it moved (``bench/bench_motion.py``).
+        """
+        sampler = self.sampler
+        if sampler is None or not physics.native:
+            return 0
+        goal = self.goal
+        tol = None
+        if goal is not None and goal.outcome is None:
+            if self._path_tol[0] is not goal:
+                path = goal.tolerances.path
+                self._path_tol = (goal, np.concatenate([path.position, path.velocity]))
+            tol = self._path_tol[1]
+        t_stop = self._queue[0][0].start if self._queue else math.inf
+        done, clamped = sampler.native_steps(physics, count, self._limits, tol, t_stop, gains)
+        if done:
+            self.t = physics.step_time(-1)
+            self.reference = sampler.reference
+            self.clamped_steps += clamped
+        return done
 
     def _check(self, goal: Goal, ref: Reference, state: np.ndarray, finished: bool,
                past_end: float) -> None:

@@ -456,6 +456,28 @@ class PhysicsStepper:
                 tau += tau_ff
             self.step_unchecked(tau)
 
+    def step_time(self, offset: int = 0) -> float:
+        """Simulated time (s) ``offset`` steps from now (:attr:`t` at that step)."""
+        return self._t0 + (self._steps + offset) * self.dt
+
+    def track_steps(self, count: int, start: float, times: np.ndarray, k: int,
+                    seg_t0: float, matrix: np.ndarray, chunk_first: int,
+                    chunk_t0: np.ndarray, chunk: np.ndarray, packed: np.ndarray,
+                    limits: np.ndarray, tol: np.ndarray | None, t_stop: float,
+                    gains: np.ndarray) -> tuple[int, int, int]:
+        """Steps of the joint_trajectory_controller's loop in the C kernel
+        (:meth:`kr6_dynamics.joint_trajectory.TrajectorySampler.native_steps` says which):
+        (steps run, segment, references clamped); (0, k, 0) without the kernel."""
+        if self._kernel is None:
+            return 0, k, 0
+        done, k, clamped, result = self._kernel.track_steps(
+            count, self._t0, self._steps, self.dt, start, times, k, seg_t0, matrix,
+            chunk_first, chunk_t0, chunk, packed, limits, tol, t_stop, gains)
+        if done:
+            self._steps += done
+            self._beyond = bool(result)
+        return done, k, clamped
+
     def _limit_speed(self, drive: np.ndarray, speed: np.ndarray) -> None:
         """The drives' speed limiter (:data:`SPEED_LIMIT_START`): overspeeding joints get
         at most a braking torque, the full drive torque at :data:`SPEED_LIMIT_FULL`."""

@@ -718,10 +718,20 @@ class SimRobot(Node):
         self._timing.steps += 1
 
     def _physics_steps(self, count: int) -> None:
-        """``count`` physics steps (lock held); holding, all in one call of the kernel."""
+        """``count`` physics steps (lock held); holding, all in one call of the kernel;
+        following a trajectory, the steps that need no Python in the kernel
+        (:meth:`TrajectoryController.native_steps`), the others one by one."""
         if self._mode == "torque" or self._controller.active:
-            for _ in range(count):
+            while count > 0:
+                if self._mode != "torque" and self._controller.active:
+                    done = self._controller.native_steps(self._physics, count,
+                                                         self._pd_gains)
+                    self._timing.steps += done
+                    count -= done
+                    if count == 0:
+                        return
                 self._physics_step()
+                count -= 1
             return
         try:
             self._hold(count)
