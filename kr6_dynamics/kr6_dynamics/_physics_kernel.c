@@ -23,11 +23,15 @@
  * 1 kHz while a trajectory runs (bench/bench_motion.py, the milling program's CPU);
  * track_steps runs the steps that need no decision of Python, with the same operations
  * (the sampler evaluates through the same evaluate; compiled without FMA contraction),
- * so its steps equal the Python path's bit for bit (kr6_dynamics/test/test_joint_trajectory.py).
+ * so its steps equal the Python path's bit for bit (kr6_dynamics/test/test_native_tracking.py).
+ * And pack_state, sim_robot's /joint_states as CDR bytes in one call: filling a JointState
+ * and letting rclpy convert it cost twice a raw publish's time at each 4 ms wake-up,
+ * most of it in the cold caches that a wake-up finds (bench/bench_motion.py, idle).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #define N 6
@@ -771,6 +775,72 @@ static PyObject *kernel_evaluate(PyObject *module, PyObject *const *args, Py_ssi
     Py_RETURN_NONE;
 }
 
+/* pack_state(buf, offsets, seconds, x, drive): a CDR sensor_msgs/JointState template
+ * (bytearray, this host's byte order) filled in place: header.stamp of ``seconds`` (as
+ * kr6_description.ros.conversions.seconds_to_time: floor, nanoseconds rounded half to
+ * even) and position, velocity, effort from x = [q; v] (12,) and drive (6,); offsets
+ * (stamp, position, velocity, effort) in bytes. */
+static PyObject *kernel_pack_state(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)module;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "pack_state(buf, offsets, seconds, x, drive)");
+        return NULL;
+    }
+    Py_ssize_t off[4];
+    if (!PyArg_ParseTuple(args[1], "nnnn", &off[0], &off[1], &off[2], &off[3]))
+        return NULL;
+    double seconds = PyFloat_AsDouble(args[2]);
+    if (seconds == -1.0 && PyErr_Occurred())
+        return NULL;
+    if (!(seconds >= 0.0 && seconds < 2147483647.0)) {
+        PyErr_Format(PyExc_ValueError, "pack_state: stamp %g s out of range", seconds);
+        return NULL;
+    }
+    Py_buffer out, x, drive;
+    if (PyObject_GetBuffer(args[0], &out, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    if (get_buffer(args[3], &x, 2 * N, 0, "x") < 0) {
+        PyBuffer_Release(&out);
+        return NULL;
+    }
+    if (get_buffer(args[4], &drive, N, 0, "drive") < 0) {
+        PyBuffer_Release(&x);
+        PyBuffer_Release(&out);
+        return NULL;
+    }
+    const Py_ssize_t size[4] = {8, N * 8, N * 8, N * 8};
+    int ok = 1;
+    for (int j = 0; j < 4; j++)
+        ok &= off[j] >= 0 && off[j] + size[j] <= out.len;
+    if (ok) {
+        char *b = out.buf;
+        double whole = floor(seconds);
+        int32_t sec = (int32_t)whole;
+        double ns = nearbyint((seconds - whole) * 1e9);
+        uint32_t nanosec;
+        if (ns >= 1e9) {
+            sec += 1;
+            nanosec = (uint32_t)(ns - 1e9);
+        } else {
+            nanosec = (uint32_t)ns;
+        }
+        memcpy(b + off[0], &sec, 4);
+        memcpy(b + off[0] + 4, &nanosec, 4);
+        memcpy(b + off[1], x.buf, N * 8);
+        memcpy(b + off[2], (const double *)x.buf + N, N * 8);
+        memcpy(b + off[3], drive.buf, N * 8);
+    } else {
+        PyErr_SetString(PyExc_ValueError, "pack_state: an offset lies outside the buffer");
+    }
+    PyBuffer_Release(&drive);
+    PyBuffer_Release(&x);
+    PyBuffer_Release(&out);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 /* track_steps(count, t0, steps0, dt, start, times, k, seg_t0, matrix, chunk_first,
  * chunk_t0, chunk, packed, limits, tol or None, t_stop, gains) -> (steps run, segment,
  * clamped references, last step's result): see track(). */
@@ -894,6 +964,9 @@ static PyMethodDef module_methods[] = {
     {"evaluate", (PyCFunction)(void (*)(void))kernel_evaluate, METH_FASTCALL,
      "evaluate(s, matrix, out): [q; v; a; tau_ff] (24,) at s from a segment's (6, 24) "
      "power-basis matrix (Horner), into out."},
+    {"pack_state", (PyCFunction)(void (*)(void))kernel_pack_state, METH_FASTCALL,
+     "pack_state(buf, offsets, seconds, x, drive): stamp, positions, velocities and "
+     "efforts into a CDR JointState template, in place."},
     {NULL, NULL, 0, NULL}
 };
 

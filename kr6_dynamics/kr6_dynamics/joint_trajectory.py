@@ -772,7 +772,7 @@ class TrajectoryController:
         needs a decision of this class (``physics`` native, a trajectory running, no start
         of a queued one, no end, no tolerance violated); returns the steps run (0 ..
         count). The caller runs the next step the Python way: the same numbers either
-        way (``test_joint_trajectory.py``), the Python a quarter of sim_robot's CPU
+        way (``test_native_tracking.py``), the Python a quarter of sim_robot's CPU
         while it moved (``bench/bench_motion.py``).
         """
         sampler = self.sampler

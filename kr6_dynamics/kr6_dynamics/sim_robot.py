@@ -62,12 +62,13 @@ being redone in contact substeps (:mod:`kr6_dynamics.physics`, overshoot within
 gains energy, about 0.03 % of its kinetic energy per second: the method steps v, not
 the momentum M(q) v, so it is not symplectic here. Choose ``rk4`` for such studies.
 
-Hot path: the trajectory sample is one small product
-(:class:`~kr6_dynamics.joint_trajectory.TrajectorySampler`); the computed-torque servo
-and the physics step run in C (``PhysicsStepper.servo_steps``, about 5 us per step, the
-4 steps of a publish period one call while holding), without re-validating the node's
-own arrays (commands are validated when they arrive); /joint_states messages are
-reused. In ``realtime`` the loop wakes every ``wake_period`` (4 ms: one publish period,
+Hot path, in C: the computed-torque servo and the physics step
+(``PhysicsStepper.servo_steps``, about 5 us per step, the 4 steps of a publish period one
+call while holding), and while a trajectory runs its sampling, tolerance checks and
+clamping too (``TrajectoryController.native_steps``: every step that needs no decision
+of Python), without re-validating the node's own arrays (commands are validated when
+they arrive); /joint_states leave as CDR bytes that one kernel call fills in a template
+(``pack_state``). In ``realtime`` the loop wakes every ``wake_period`` (4 ms: one publish period,
 4 steps at 1 kHz) and runs the steps since (``bench/bench_motion.py`` prints the idle
 CPU). In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
@@ -114,11 +115,13 @@ from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, TrajectoryFields,
                                              duration_to_seconds, fill_trajectory_point,
-                                             q_from_joint_state, seconds_to_time,
+                                             joint_state_layout, q_from_joint_state,
+                                             seconds_to_time,
                                              time_to_seconds,
                                              trajectory_fields, trajectory_fields_from_cdr,
                                              vector_from_field)
 from kr6_dynamics import controller_manager as cm
+from kr6_dynamics._physics_kernel import pack_state
 from kr6_dynamics.dynamics import Dynamics, InvalidDynamicsInputError
 from kr6_dynamics.joint_trajectory import (INVALID_GOAL, SUCCESSFUL, Goal, SegmentTolerances,
                                            Tolerances, TrajectoryController,
@@ -224,9 +227,8 @@ class SimRobot(Node):
         self._state = self._physics.state_view
         self._q, self._v = self._state[:6], self._state[6:]
         self._pd_gains = np.repeat([self._gains.kp, self._gains.kd], 6)
-        self._js_msg = JointState(name=self._joint_names)
-        self._burst = [(JointState(name=self._joint_names), Clock())
-                       for _ in range(FAST_PUBLISH_BURST)]
+        self._js_cdr, self._js_offsets = joint_state_layout(self._joint_names)
+        self._burst: list[tuple[bytes, float]] = []
         self._state_msg = JointTrajectoryControllerState(joint_names=self._joint_names)
         self._state_msg.speed_scaling_factor = 1.0
         self._timing = Timing()
@@ -748,47 +750,50 @@ class SimRobot(Node):
         self.get_logger().error(f"{exc}; holding", throttle_duration_sec=1.0)
         self._enter_hold(self._physics.q)
 
-    def _fill_state(self, msg: JointState) -> Time:
-        """Write the current state into ``msg`` (a reused message); returns its stamp."""
-        stamp = seconds_to_time(self._ros_t0 + self._physics.t)
-        msg.header.stamp = stamp
-        state = self._state.tolist()
-        msg.position = state[:6]
-        msg.velocity = state[6:]
-        msg.effort = self._physics.effort_view.tolist()
-        return stamp
+    def _state_cdr(self) -> tuple[bytes, float]:
+        """(the current /joint_states as CDR bytes, its stamp in ROS seconds) (lock held).
+
+        One call of the kernel fills the node's JointState template (names fixed; stamp,
+        positions, velocities, efforts written in place: ``pack_state``).
+        """
+        seconds = self._ros_t0 + self._physics.t
+        pack_state(self._js_cdr, self._js_offsets, seconds, self._state,
+                   self._physics.effort_view)
+        return bytes(self._js_cdr), seconds
 
     def _publish_state(self) -> None:
-        """/joint_states (and /clock) now, from one reused message (lock held).
+        """/joint_states (and /clock) now, as CDR bytes (lock held).
 
         Every ``state_every``-th time also the controller state, if anybody listens (from
         this thread: a timer of the executor would cost more than the message).
         """
-        stamp = self._fill_state(self._js_msg)
+        data, seconds = self._state_cdr()
         if self._controllers.active(cm.JSB_NAME):
-            self._js_pub.publish(self._js_msg)
-        self._tick_clock(stamp)
+            self._js_pub.publish(data)
+        self._tick_clock(seconds)
         self._published += 1
         if self._published % self._state_every == 0 and \
                 self._controllers.active(cm.JTC_NAME) and \
                 self._jtc_state_pub.get_subscription_count() > 0:
-            self._publish_controller_state(stamp)
+            self._publish_controller_state(seconds_to_time(seconds))
 
-    def _publish_burst(self, count: int) -> None:
-        """Publish the first ``count`` messages of the burst buffer, in order."""
-        for msg, clock in self._burst[:count]:
+    def _publish_burst(self) -> None:
+        """Publish the staged messages of the burst, in order, and empty it."""
+        for data, seconds in self._burst:
             if self._controllers.active(cm.JSB_NAME):
-                self._js_pub.publish(msg)
-            self._tick_clock(clock.clock)
+                self._js_pub.publish(data)
+            self._tick_clock(seconds)
+        self._burst.clear()
 
-    def _tick_clock(self, stamp: Time) -> None:
-        """/clock (publish_clock) with every ``clock_every``-th /joint_states."""
+    def _tick_clock(self, seconds: float) -> None:
+        """/clock (publish_clock) with every ``clock_every``-th /joint_states (its stamp,
+        ROS seconds)."""
         if self._clock_pub is None:
             return
         self._clock_count += 1
         if self._clock_count >= self._clock_every:
             self._clock_count = 0
-            self._clock_msg.clock = stamp
+            self._clock_msg.clock = seconds_to_time(seconds)
             self._clock_pub.publish(self._clock_msg)
 
     def _run(self) -> None:
@@ -811,20 +816,14 @@ class SimRobot(Node):
     def _run_fast(self) -> None:
         """As fast as possible: one lock per publish period, messages sent in bursts,
         the commands that arrived taken after each burst (:meth:`_take_commands`)."""
-        staged = 0
         while self._running:
             with self._lock:
                 self._physics_steps(self._publish_every)
-                msg, clock = self._burst[staged]
-                stamp = self._fill_state(msg)
-                if self._clock_pub is not None:
-                    clock.clock = stamp
-            staged += 1
-            if staged == FAST_PUBLISH_BURST:
-                self._publish_burst(staged)
-                staged = 0
+                self._burst.append(self._state_cdr())
+            if len(self._burst) == FAST_PUBLISH_BURST:
+                self._publish_burst()
                 self._take_commands()
-        self._publish_burst(staged)
+        self._publish_burst()
 
     def _take_commands(self) -> None:
         """The trajectories and effort commands that arrived, applied now (physics

@@ -149,3 +149,34 @@ def test_the_kernel_refuses_wrong_buffers():
         kernel.step(np.zeros(5), 1e-3)
     with pytest.raises(ValueError):
         kernel.aba(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)[::2])
+
+
+def test_pack_state_fills_the_joint_state_that_rclpy_would_serialize():
+    """sim_robot's /joint_states: the template of joint_state_layout filled by pack_state
+    read back by rclpy as the JointState of the same names, stamp (seconds_to_time of
+    the same seconds, roundings to a whole second included) and values."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from kr6_description.ros.conversions import joint_state_layout, seconds_to_time
+    from kr6_dynamics._physics_kernel import pack_state
+
+    names = list(default_model().joint_names)
+    buf, offsets = joint_state_layout(names)
+    rng = np.random.default_rng(SEED + 5)
+    times = [0.0, 1.0, 12.9999999997, 41.0000000004, 1.7e9 + 0.123456789, 3.0000000005,
+             *rng.uniform(0.0, 2e9, 50)]
+    for seconds in times:
+        x, drive = rng.normal(size=12), rng.normal(size=6) * 100.0
+        pack_state(buf, offsets, float(seconds), x, drive)
+        msg = deserialize_message(bytes(buf), JointState)
+        assert msg.header.stamp == seconds_to_time(float(seconds)), seconds
+        assert list(msg.name) == names and msg.header.frame_id == ""
+        assert list(msg.position) == x[:6].tolist() and list(msg.velocity) == x[6:].tolist()
+        assert list(msg.effort) == drive.tolist()
+    with pytest.raises(ValueError, match="outside"):
+        pack_state(buf[:-8], offsets, 1.0, np.zeros(12), np.zeros(6))
+    with pytest.raises(ValueError, match="range"):
+        pack_state(buf, offsets, -1.0, np.zeros(12), np.zeros(6))
+    with pytest.raises(ValueError, match="x"):
+        pack_state(buf, offsets, 1.0, np.zeros(6), np.zeros(6))

@@ -162,8 +162,10 @@ def test_sim_robot_run_has_a_tf_per_joint_state(ros):
     run = list(states)
     assert ros.spin_until(lambda: _stamp_ns(run[-1].header) in tf.tf, RECEIVE_TIMEOUT_S)
     assert len(run) >= 0.5 * SIM_RUN_S * 250
-    missing = [m for m in run if _stamp_ns(m.header) not in tf.tf]
-    assert not missing, f"{len(missing)} of {len(run)} /joint_states without /tf"
+    missing = [k for k, m in enumerate(run) if _stamp_ns(m.header) not in tf.tf]
+    assert not missing, (f"{len(missing)} of {len(run)} /joint_states without /tf, "
+                         f"indices {missing[:3]} .. {missing[-3:]}; "
+                         f"{proc.tail()}{sim.tail()}")
     model = default_model()
     for msg in run[::10]:
         q = np.array([msg.position[list(msg.name).index(n)] for n in model.joint_names])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import array
 import math
 import struct
+import sys
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -277,6 +278,43 @@ def trajectory_msg(joint_names: Sequence[str], stamp: float, t: np.ndarray,
                                        time_from_start=seconds_to_duration(tk))
                   for k, tk in enumerate(t.tolist())]
     return msg
+
+
+def joint_state_layout(joint_names: Sequence[str], frame_id: str = ""
+                       ) -> tuple[bytearray, tuple[int, int, int, int]]:
+    """A CDR ``sensor_msgs/JointState`` of these names, zero stamp and six zeros in each
+    of position, velocity and effort, in this host's byte order (XCDR1), and the byte
+    offsets of its stamp (sec, nanosec) and of the three value sequences' doubles: a
+    template that a writer fills in place (sim_robot: ``_physics_kernel.pack_state``)
+    and publishes as it is. Equal to ``serialize_message`` of that message (tested).
+    """
+    order = "<" if sys.byteorder == "little" else ">"
+    buf = bytearray(CDR_LE_HEADER if order == "<" else b"\x00\x00\x00\x00")
+    body = len(buf)
+
+    def pad(n: int) -> None:
+        buf.extend(bytes(-(len(buf) - body) % n))
+
+    def string(text: str) -> None:
+        pad(4)
+        raw = text.encode("utf-8") + b"\x00"
+        buf.extend(struct.pack(order + "I", len(raw)) + raw)
+
+    stamp = len(buf)
+    buf.extend(bytes(8))
+    string(frame_id)
+    pad(4)
+    buf.extend(struct.pack(order + "I", len(joint_names)))
+    for name in joint_names:
+        string(name)
+    values = []
+    for _ in range(3):
+        pad(4)
+        buf.extend(struct.pack(order + "I", len(joint_names)))
+        pad(8)
+        values.append(len(buf))
+        buf.extend(bytes(8 * len(joint_names)))
+    return buf, (stamp, *values)
 
 
 def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
