@@ -29,6 +29,8 @@ NATIVE_SPEEDUP_TARGET = 3.0
 REPEATS = 5
 SEED = 7
 SIMULATED_STEPS = 2000
+#: Simulated seconds of the trajectory-following measurement.
+TRAJECTORY_S = 4.0
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,10 @@ class CoreBenchmark:
     #: by integrator; and the C hold step in batches of 4 (one publish period).
     servo_step_us: dict[str, tuple[float, float]]
     hold_batch_us: float
+    #: A step of the joint_trajectory_controller following a streamed trajectory (a
+    #: point every 4 ms) plus its servo step, as sim_robot runs it in batches of 4:
+    #: (C kernel where it can, Python reference_at throughout) (us).
+    trajectory_step_us: tuple[float, float]
 
     @property
     def fast_path_passed(self) -> bool:
@@ -77,6 +83,33 @@ def _stepper_run(stepper: PhysicsStepper, q0: np.ndarray, tau: Callable[[np.ndar
     stepper.reset(q0)
     for _ in range(SIMULATED_STEPS):
         stepper.step(tau(stepper.q))
+
+
+def _trajectory_step_us(model, q: np.ndarray, gains: np.ndarray, native: bool) -> float:
+    """Per step (us): TRAJECTORY_S of a streamed wave, 4 steps per wake-up as sim_robot."""
+    from kr6_dynamics.joint_trajectory import TrajectoryController, TrajectoryPoints
+    t = np.arange(1, int(TRAJECTORY_S / 0.004) + 1) * 0.004
+    wave = np.sin(2.0 * t)[:, None] * np.full(6, 0.1)
+    points = TrajectoryPoints(None, t, q + wave, 0.2 * np.cos(2.0 * t)[:, None] * np.ones(6),
+                              -0.4 * wave, np.ones(len(t), bool), np.ones(len(t), bool))
+    stepper = PhysicsStepper(model, q0=q, friction=False)
+    ctrl = TrajectoryController(model.joint_names, model.q_min, model.q_max, model.a_max,
+                                model.j_max, q)
+    ctrl.follow(points, 0.0, q, np.zeros(6))
+    state = stepper.state_view
+    steps = int(TRAJECTORY_S / stepper.dt) - 10
+    start = time.perf_counter()
+    for _ in range(steps // 4):
+        left = 4
+        while left:
+            if native:
+                left -= ctrl.native_steps(stepper, left, gains)
+                if not left:
+                    break
+            ref = ctrl.reference_at(stepper.t, state)
+            stepper.servo_steps(1, ref.qv, ref.a, ref.tau_ff, gains)
+            left -= 1
+    return (time.perf_counter() - start) / (steps // 4 * 4) * 1e6
 
 
 def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
@@ -127,6 +160,8 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
     batch = PhysicsStepper(model, method="semi_implicit_euler", q0=q)
     hold_batch_us = _per_call_us(lambda: batch.servo_steps(4, ref, None, None, gains),
                                  5_000) / 4
+    trajectory_us = tuple(min(_trajectory_step_us(model, q, gains, native)
+                              for _ in range(3)) for native in (True, False))
 
     result = CoreBenchmark(
         rne_us=rne_us, lagrange_us=lagrange_us, inverse_dynamics_us=fast_us,
@@ -136,7 +171,7 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
         stepper_rk4_steps_per_s=stepper_rates[0],
         stepper_semi_implicit_steps_per_s=stepper_rates[1],
         stepper_contact_rk4_steps_per_s=contact_rate, servo_step_us=servo_us,
-        hold_batch_us=hold_batch_us)
+        hold_batch_us=hold_batch_us, trajectory_step_us=trajectory_us)
     rows = [
         ("inverse dynamics per call", None, ""),
         ("RNE written out (rne.py)", rne_us, "us"),
@@ -158,6 +193,9 @@ def run_core(report: Callable[[str], object] = print) -> CoreBenchmark:
         *[(f"{method}: C kernel", c_us, f"us  (Python with Pinocchio {py_us:.2f} us: "
            f"{py_us / c_us:.1f}x)") for method, (c_us, py_us) in servo_us.items()],
         ("semi_implicit_euler: C, holding, 4 steps a call", hold_batch_us, "us per step"),
+        ("rk4, following a trajectory (controller + servo + step)", trajectory_us[0],
+         f"us  (reference_at in Python {trajectory_us[1]:.2f} us: "
+         f"{trajectory_us[1] / trajectory_us[0]:.1f}x)"),
     ]
     for label, value, unit in rows:
         report(f"{label}:" if value is None else f"  {label:<44}{value:12.2f} {unit}")

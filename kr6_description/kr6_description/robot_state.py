@@ -237,6 +237,47 @@ def joint_state_positions(data: bytes, names_end: int) -> tuple[float, ...]:
     return struct.unpack_from(f"{order}{count}d", data, offset)
 
 
+def joint_state_batch(data: Sequence[bytes]) -> tuple[np.ndarray, list[tuple[float, ...]]]:
+    """(stamps (n,) s, positions) of CDR ``sensor_msgs/JointState`` messages, in order.
+
+    Stamps as ``time_to_seconds`` computes them (sec + nanosec * 1e-9). The messages of a
+    stream (sim_robot's: one writer, the same names) share their layout: those whose
+    bytes up to the positions equal the first message's (but for the stamp) and whose
+    length is the same are read with numpy at once, the others one by one
+    (:func:`joint_state_names`, :func:`joint_state_positions`): 1-2 us a message against
+    20 (motion_server's deviation folding, ``bench/bench_motion.py``).
+    """
+    n = len(data)
+    stamps = np.empty(n)
+    positions: list[tuple[float, ...] | None] = [None] * n
+    if not n:
+        return stamps, []
+    first = data[0]
+    _start, names_end, _names = joint_state_names(first)
+    order = "<" if first[1] & 1 else ">"
+    (count,) = struct.unpack_from(order + "I", first, names_end)
+    values = names_end + 4
+    if count:
+        values = _BODY + (values - _BODY + 7) // 8 * 8
+    prefix = first[_BODY + 8:values]
+    size = len(first)
+    same = [k for k, d in enumerate(data) if len(d) == size and d[_BODY + 8:values] == prefix]
+    if len(same) > 1:
+        rows = np.frombuffer(b"".join(data[k] for k in same), dtype=np.uint8).reshape(-1, size)
+        stamp = rows[:, _BODY:_BODY + 8].copy().view(
+            np.dtype([("sec", order + "i4"), ("nanosec", order + "u4")]))[:, 0]
+        stamps[same] = stamp["sec"] + stamp["nanosec"] * 1e-9
+        q = rows[:, values:values + 8 * count].copy().view(order + "f8")
+        for k, row in zip(same, q.tolist()):
+            positions[k] = tuple(row)
+    for k, d in enumerate(data):
+        if positions[k] is None:
+            sec, nanosec = header_stamp(d)
+            stamps[k] = sec + nanosec * 1e-9
+            positions[k] = joint_state_positions(d, joint_state_names(d)[1])
+    return stamps, positions
+
+
 @dataclass
 class _NameOrder:
     """What one JointState name order maps to: the movable joints it names (URDF order),

@@ -194,6 +194,43 @@ def test_joint_state_parser_matches_rclpy():
         assert list(joint_state_positions(data, end)) == list(msg.position)
 
 
+
+def test_joint_state_batch_reads_what_the_parser_reads():
+    """A stream's messages of one layout (read with numpy at once) mixed with others
+    (other names, frame ids, counts, padding): stamps as time_to_seconds, positions as
+    joint_state_positions, in order."""
+    import struct
+
+    from kr6_description.robot_state import joint_state_batch
+    from kr6_description.ros.conversions import joint_state_layout, time_to_seconds
+
+    rng = np.random.default_rng(4)
+    names = [f"joint_a{i}" for i in range(1, 7)]
+    template, (stamp_at, q_at, _v_at, _e_at) = joint_state_layout(names)
+    data, expected = [], []
+    for k in range(60):
+        if k % 7 == 3:
+            msg = JointState(name=names[: int(rng.integers(0, 7))],
+                             position=rng.normal(size=int(rng.integers(0, 7))).tolist())
+            msg.header.frame_id = "f" * int(rng.integers(0, 4))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = k, int(rng.integers(0, 10**9))
+            data.append(serialize_message(msg))
+            expected.append((time_to_seconds(msg.header.stamp), tuple(msg.position)))
+            continue
+        sec, nanosec = 1_700_000_000 + k, int(rng.integers(0, 10**9))
+        q = tuple(rng.normal(size=6).tolist())
+        buf = bytearray(template)
+        struct.pack_into("<iI", buf, stamp_at, sec, nanosec)
+        struct.pack_into("<6d", buf, q_at, *q)
+        data.append(bytes(buf))
+        expected.append((sec + nanosec * 1e-9, q))
+    for first, last in ((0, 60), (3, 60), (0, 1), (0, 0)):
+        stamps, positions = joint_state_batch(data[first:last])
+        want = expected[first:last]
+        assert stamps.tolist() == [w[0] for w in want]
+        assert positions == [w[1] for w in want]
+
+
 OTHER_ROBOT = """<robot name="other">
   <link name="a"/><link name="b"/><link name="c"/><link name="d"/><link name="e"/>
   <joint name="spin" type="continuous"><parent link="a"/><child link="b"/>

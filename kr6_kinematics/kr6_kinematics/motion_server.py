@@ -71,7 +71,7 @@ from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
                                              path_msg, time_to_seconds, trajectory_cdr)
 from kr6_description.ros.memory import IdleRelease
-from kr6_description.robot_state import header_stamp, joint_state_names, joint_state_positions
+from kr6_description.robot_state import joint_state_batch
 from kr6_interfaces.action import ExecuteMotion
 from kr6_interfaces.msg import ErrorCodes
 from kr6_kinematics.collision import SelfCollisionChecker
@@ -162,14 +162,9 @@ class Deviation:
     states: int = 0
 
     def add(self, data: list[bytes]) -> None:
-        """Fold in CDR /joint_states (read in place, a quarter of deserializing them)."""
+        """Fold in CDR /joint_states (read in place: :func:`joint_state_batch`)."""
         plan = self.plan
-        stamps, positions = [], []
-        for d in data:
-            sec, nanosec = header_stamp(d)
-            stamps.append(sec + nanosec * 1e-9)         # as time_to_seconds
-            positions.append(joint_state_positions(d, joint_state_names(d)[1]))
-        stamps = np.array(stamps)
+        stamps, positions = joint_state_batch(data)
         keep = np.flatnonzero((stamps >= self.stream.t0) & (stamps <= self.stream.last.tau[-1]))
         # Map the stamps before forgetting: a batch may span more than the second kept
         # (simulated time in fast mode runs seconds between two takes).
