@@ -129,3 +129,37 @@ def test_malformed_cdr_is_a_conversion_error_never_a_crash():
             trajectory_fields_from_cdr(bytes(garbled))
         except MessageConversionError:
             pass
+
+
+@pytest.mark.parametrize("frame_id", ["base_link", "", "robot1/base_link", "abc"])
+@pytest.mark.parametrize("n", [0, 1, 2, 57])
+def test_path_cdr_is_the_path_rclpy_reads(frame_id, n):
+    """nav_msgs/Path from path_cdr read back by rclpy (and by rosbags' own CDR reader):
+    the frame and stamp on the path and every pose, positions exact, quaternions those
+    of position_quaternion_from_pose (w >= 0), whatever padding the frame name needs."""
+    from nav_msgs.msg import Path
+
+    from kr6_description.poses import pose_from_position_quaternion
+    from kr6_description.ros.conversions import path_cdr, seconds_to_time
+
+    rng = np.random.default_rng(SEED + n)
+    quat = rng.normal(size=(n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    X = np.array([pose_from_position_quaternion(p, q)
+                  for p, q in zip(rng.normal(size=(n, 3)), quat)]).reshape(n, 4, 4)
+    stamp = 1_798_000_000.123456789
+    data = path_cdr(frame_id, stamp, X)
+    msg = deserialize_message(data, Path)
+    assert msg.header.frame_id == frame_id and msg.header.stamp == seconds_to_time(stamp)
+    assert len(msg.poses) == n
+    for pose, X_k, q_k in zip(msg.poses, X, quat):
+        assert pose.header.frame_id == frame_id and pose.header.stamp == msg.header.stamp
+        p = pose.pose.position
+        assert [p.x, p.y, p.z] == X_k[:3, 3].tolist()
+        o = pose.pose.orientation
+        np.testing.assert_allclose([o.x, o.y, o.z, o.w], q_k if q_k[3] >= 0 else -q_k,
+                                   atol=1e-15)
+        assert o.w >= 0.0
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    other = typestore.deserialize_cdr(data, "nav_msgs/msg/Path")
+    assert len(other.poses) == n and other.header.frame_id == frame_id

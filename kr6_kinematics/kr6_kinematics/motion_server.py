@@ -69,7 +69,7 @@ from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
 from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.conversions import (MessageConversionError, matrix_from_pose,
-                                             path_msg, time_to_seconds, trajectory_cdr)
+                                             path_cdr, time_to_seconds, trajectory_cdr)
 from kr6_description.ros.memory import IdleRelease
 from kr6_description.robot_state import joint_state_batch
 from kr6_interfaces.action import ExecuteMotion
@@ -422,7 +422,7 @@ class MotionServer(Node):
         plan = active.plan
         k = np.unique(np.r_[0:len(plan.t):math.ceil(len(plan.t) / MAX_PATH_POSES),
                             len(plan.t) - 1])
-        self._path_pub.publish(path_msg(self._base_frame, active.t0,
+        self._path_pub.publish(path_cdr(self._base_frame, active.t0,
                                         plan.kinematics.forward_kinematics_batch(plan.q[k])))
         k = np.unique(np.r_[0:len(plan.t):math.ceil(len(plan.t) / MAX_PLAN_POINTS),
                             len(plan.t) - 1])

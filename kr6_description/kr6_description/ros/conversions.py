@@ -16,14 +16,13 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, Wrench
-from nav_msgs.msg import Path
+from geometry_msgs.msg import Point, Pose, Wrench
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from kr6_description.poses import (UNIT_QUATERNION_TOLERANCE, InvalidPoseError,
                                    InvalidQuaternionError, pose_from_floats,
-                                   position_quaternion_floats)
+                                   position_quaternion_floats, position_quaternion_from_pose)
 
 if TYPE_CHECKING:
     from diagnostic_msgs.msg import DiagnosticArray
@@ -494,21 +493,43 @@ def trajectory_fields_from_cdr(data: bytes) -> TrajectoryFields:
     return (joint_names, sec + nanosec * 1e-9, t, *arrays)
 
 
-def path_msg(frame_id: str, stamp: float, X: np.ndarray) -> Path:
-    """nav_msgs/Path of the poses X (N, 4, 4) in ``frame_id``, all stamped ``stamp`` (s)."""
-    header_stamp = seconds_to_time(stamp)
-    msg = Path()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = header_stamp
-    poses = []
-    for X_k in np.asarray(X, dtype=float):
-        pose = PoseStamped()
-        pose.header.frame_id = frame_id
-        pose.header.stamp = header_stamp
-        fill_pose(pose.pose, X_k)
-        poses.append(pose)
-    msg.poses = poses
-    return msg
+def path_cdr(frame_id: str, stamp: float, X: np.ndarray) -> bytes:
+    """The serialized (CDR) nav_msgs/Path of the poses X (N, 4, 4) in ``frame_id``, the
+    path and every pose stamped ``stamp`` (s), publishable as it is.
+
+    What ``serialize_message`` of that Path holds (positions in m, xyzw quaternions with
+    w >= 0, from :func:`~kr6_description.poses.position_quaternion_from_pose`), built
+    with numpy: as a Path of PoseStamped messages, 2,000 poses cost motion_server 0.1 s
+    of Python per plan, a third of its work while a 6 s PTP ran (py-spy,
+    ``bench/bench_motion.py``); this is a few ms.
+    """
+    X = np.asarray(X, dtype=float).reshape(-1, 4, 4)
+    values = np.zeros((len(X), 7), dtype="<f8")
+    if len(X):
+        p, quat = position_quaternion_from_pose(X)
+        values[:, :3], values[:, 3:] = p, quat
+    time_ = seconds_to_time(stamp)
+    name = frame_id.encode("utf-8") + b"\0"
+    buf = bytearray(CDR_LE_HEADER)
+    body = len(buf)
+
+    def element_prefix(offset: int) -> bytes:
+        """A PoseStamped's header from body ``offset`` (4-aligned) to its Pose (8-aligned)."""
+        head = struct.pack("<iII", time_.sec, time_.nanosec, len(name)) + name
+        return head + bytes(-(offset + len(head)) % 8)
+
+    buf.extend(struct.pack("<iII", time_.sec, time_.nanosec, len(name)) + name)
+    buf.extend(bytes(-(len(buf) - body) % 4))
+    buf.extend(struct.pack("<I", len(X)))
+    if not len(X):
+        return bytes(buf)
+    buf.extend(element_prefix(len(buf) - body))
+    buf.extend(values[0].tobytes())
+    prefix = np.frombuffer(element_prefix(len(buf) - body), dtype=np.uint8)
+    rows = np.empty((len(X) - 1, len(prefix) + 56), dtype=np.uint8)
+    rows[:, :len(prefix)] = prefix
+    rows[:, len(prefix):] = values[1:].view(np.uint8).reshape(-1, 56)
+    return bytes(buf) + rows.tobytes()
 
 
 def fill_trajectory_point(msg: JointTrajectoryPoint, q: np.ndarray, v: np.ndarray,
