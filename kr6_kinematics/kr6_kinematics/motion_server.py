@@ -60,6 +60,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -85,7 +86,6 @@ from kr6_kinematics.plan_stream import PlanStream
 ERROR_CODE_VALUES = {"INVALID_GOAL": ErrorCodes.INVALID_GOAL,
                      "NO_IK_SOLUTION": ErrorCodes.NO_IK_SOLUTION,
                      "JOINT_LIMITS_VIOLATED": ErrorCodes.JOINT_LIMITS_VIOLATED}
-FEEDBACK_PERIOD_S = 0.1
 #: After the end of a plan, wait this long for the robot to settle before measuring.
 SETTLE_S = 0.3
 #: Joint states older than this are not a valid start state for planning (s).
@@ -134,7 +134,10 @@ START_LIMIT_BAND = math.radians(0.5)
 @dataclass
 class Active:
     """A plan being streamed: ``t0`` the ROS time (s) of its time 0, ``stream`` its
-    windows (and the time map after stalls)."""
+    windows (and the time map after stalls). An ExecuteMotion goal's plan carries its
+    ``goal_handle`` and ``finished``, the Future its execute callback awaits: done with
+    the last Active of the goal (its stop, after a cancel) once that is no longer
+    streamed (ended or preempted)."""
 
     plan: MotionPlan
     t0: float
@@ -144,6 +147,8 @@ class Active:
     stopping: bool = False
     sent_all: bool = False
     deviation: Deviation | None = None
+    goal_handle: object | None = None
+    finished: Future | None = None
 
 
 @dataclass
@@ -190,6 +195,13 @@ class Deviation:
         where no Cartesian path is programmed."""
         excess = self.blend_excess if math.isfinite(self.blend_excess) else 0.0
         return self.overall, self.on_path, excess
+
+
+def _finish(active: Active) -> None:
+    """Tell the execute callback waiting on ``active`` (if any) that it is no longer
+    streamed."""
+    if active.finished is not None and not active.finished.done():
+        active.finished.set_result(active)
 
 
 class MotionServer(Node):
@@ -382,6 +394,7 @@ class MotionServer(Node):
             t0 = self._now() + self._start_lead
         if self._active is not None:
             self._active.outcome = self._active.outcome or f"preempted by {owner}"
+            _finish(self._active)
         active = Active(plan, t0, owner, PlanStream(plan, t0, self._period, self._lead))
         self._active = active
         if self._timer.is_canceled():
@@ -403,18 +416,51 @@ class MotionServer(Node):
                 "resuming", throttle_duration_sec=1.0)
 
     def _stream(self) -> None:
-        """Timer: the next window of the running plan; a plan is done at its end."""
+        """Timer: the next window of the running plan; a plan is done at its end. For an
+        ExecuteMotion goal also its cancel (a jerk-limited stop replaces the plan) and
+        its feedback, in this one round of the executor per period."""
         active = self._active
         if active is None:
             self._timer.cancel()
             return
         self._take_states()
+        if active.goal_handle is not None and not active.stopping and \
+                active.goal_handle.is_cancel_requested:
+            active = self._stop_for_cancel(active)
         if not active.sent_all:
             self._send_window(active)
+        if active.goal_handle is not None:
+            self._publish_feedback(active)
         if active.stream.done(self._now()):
             self._active = None
+            _finish(active)
             if active.deviation is None:
                 self._release_memory()
+
+    def _stop_for_cancel(self, active: Active) -> Active:
+        """A canceled goal: its plan replaced by a jerk-limited stop from the state the
+        robot is commanded to now (the goal's handle and Future carried over)."""
+        t0, q, v, a = self._start()
+        t0 = t0 or self._now() + self._start_lead
+        plan = self._planner.plan_stop(q, v, a)
+        stop = Active(plan, t0, active.owner, PlanStream(plan, t0, self._period, self._lead),
+                      stopping=True, goal_handle=active.goal_handle, finished=active.finished)
+        self._active = stop
+        self._send_window(stop)
+        return stop
+
+    def _publish_feedback(self, active: Active) -> None:
+        """ExecuteMotion feedback: the segment, progress and setpoint of the plan now."""
+        progress = active.stream.progress(self._now())
+        t = progress * active.plan.duration
+        k = int(np.clip(round(t / active.plan.dt), 0, len(active.plan.t) - 1))
+        q, v, _ = active.plan.evaluate(t)
+        feedback = ExecuteMotion.Feedback()
+        feedback.segment_index = int(active.plan.segment_index[k])
+        feedback.progress = progress
+        feedback.setpoint = JointState(name=self._joint_names, position=q.tolist(),
+                                       velocity=v.tolist())
+        active.goal_handle.publish_feedback(feedback)
 
     def _publish_plan(self, active: Active) -> None:
         """The planned trajectory on /kr6/planned_trajectory, its tool0 path on
@@ -569,6 +615,7 @@ class MotionServer(Node):
             plan = self._collision_free(planner.plan(segments, q, v, a))
             active = self._begin(plan, t0, "goal")
             active.deviation = Deviation(plan, active.stream)
+            active.goal_handle, active.finished = goal_handle, Future()
         except MotionPlanningError as exc:
             result.error_code.val = ERROR_CODE_VALUES.get(exc.code, ErrorCodes.FAILURE)
             result.message = str(exc)
@@ -611,29 +658,9 @@ class MotionServer(Node):
 
     async def _follow(self, goal_handle, active: Active, result: ExecuteMotion.Result):
         started = active.t0
-        feedback = ExecuteMotion.Feedback()
-        while self._active is active:
-            await self._sleep(FEEDBACK_PERIOD_S)
-            if self._active is not active:
-                break
-            self._take_states()
-            if goal_handle.is_cancel_requested and not active.stopping:
-                t0, q, v, a = self._start()
-                t0 = t0 or self._now() + self._start_lead
-                plan = self._planner.plan_stop(q, v, a)
-                stop = Active(plan, t0, active.owner,
-                              PlanStream(plan, t0, self._period, self._lead), stopping=True)
-                self._active = active = stop
-                self._send_window(active)
-            progress = active.stream.progress(self._now())
-            t = progress * active.plan.duration
-            k = int(np.clip(round(t / active.plan.dt), 0, len(active.plan.t) - 1))
-            q, v, _ = active.plan.evaluate(t)
-            feedback.segment_index = int(active.plan.segment_index[k])
-            feedback.progress = progress
-            feedback.setpoint = JointState(name=self._joint_names, position=q.tolist(),
-                                           velocity=v.tolist())
-            goal_handle.publish_feedback(feedback)
+        # The stream timer runs the goal from here (windows, cancel, feedback: _stream)
+        # and sets the Future once the goal's last plan is no longer streamed.
+        active = await active.finished
         # From the plan's start to its last sample (stalls included), as the controller
         # ran it: not quantised by the window period in which the end is noticed.
         last = active.stream.last

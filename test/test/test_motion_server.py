@@ -65,15 +65,16 @@ class Stack:
     def tool0(self) -> np.ndarray:
         return self.kin.forward_kinematics(self.q)
 
-    def send(self, segments: list[MotionSegment]):
-        future = self.action.send_goal_async(ExecuteMotion.Goal(segments=segments))
+    def send(self, segments: list[MotionSegment], feedback=None):
+        future = self.action.send_goal_async(ExecuteMotion.Goal(segments=segments),
+                                             feedback_callback=feedback)
         assert self.ros.spin_until(future.done, 10.0)
         handle = future.result()
         assert handle.accepted
         return handle
 
-    def run(self, segments: list[MotionSegment]) -> ExecuteMotion.Result:
-        handle = self.send(segments)
+    def run(self, segments: list[MotionSegment], feedback=None) -> ExecuteMotion.Result:
+        handle = self.send(segments, feedback)
         result = handle.get_result_async()
         assert self.ros.spin_until(result.done, MOTION_TIMEOUT_S), self.logs()
         return result.result().result
@@ -121,10 +122,20 @@ def test_lin_program_on_the_simulated_robot_stays_on_the_path(stack):
     X0 = stack.tool0()
     X1 = _target(stack, [0.0, 0.2, -0.15])
     X2 = _target(stack, [0.15, 0.2, -0.15])
-    result = stack.run([_lin(X1), _lin(X2, blend_radius=0.0), _lin(X0)])
+    feedback = []
+    result = stack.run([_lin(X1), _lin(X2, blend_radius=0.0), _lin(X0)],
+                       lambda msg: feedback.append(msg.feedback))
     assert result.error_code.val == ErrorCodes.SUCCESS, result.message
     assert 0 < result.max_path_deviation <= _path_tol(result.message), result.message
     assert result.duration > 0
+    # Feedback every window period: progress rising to 1, the segments in order, the
+    # setpoint a joint state of the robot's joints.
+    progress = [f.progress for f in feedback]
+    assert len(feedback) >= 0.5 * result.duration / 0.1, len(feedback)
+    assert progress == sorted(progress) and progress[-1] == pytest.approx(1.0, abs=0.05)
+    segments = [f.segment_index for f in feedback]
+    assert segments == sorted(segments) and set(segments) == {0, 1, 2}
+    assert list(feedback[0].setpoint.name) == list(stack.kin.model.joint_names)
 
 
 @pytest.mark.parametrize("stalled", ["motion_server", "sim_robot"])
