@@ -28,8 +28,11 @@ trajectory is published on
   message saying so); its first window goes out from the callback.
 
 One single-threaded executor serves everything and no thread of its own: the action's
-execute callback is a coroutine that awaits, windows leave from a timer that runs only
-while a plan does. /joint_states
+execute callback is a coroutine that plans, then awaits the end of its motion; windows
+leave from a timer that runs only while a plan does, and for an action goal the same
+timer callback handles its cancel and publishes its feedback (one executor round per
+window period, not two and a timer created and destroyed per period: each round runs
+the executor's Python with cold caches, ``./kr6 bench motion``). /joint_states
 is taken raw (bytes, decoded only for a start state and, as they are taken, folded into
 the running goal's deviation maxima) by polling, not by the executor: a subscription of the NotForTheExecutor group,
 drained when a plan starts and every window period while one runs, so that holding
