@@ -27,6 +27,8 @@ SENT = 500
 UNHEARD = 50
 LATE_SENT = 100
 SIM_RUN_S = 3.0
+#: /tf messages received before a run's window opens (0.2 s of a 250 Hz sim).
+STEADY_TF = 50
 TOOL = "milling_spindle"
 
 
@@ -153,14 +155,20 @@ def test_sim_robot_run_has_a_tf_per_joint_state(ros):
     states: list[JointState] = []
     js_sub = ros.node.create_subscription(JointState, names.JOINT_STATES, states.append,
                                           qos.STATE_CONSUMER)
-    assert ros.spin_until(lambda: bool(states) and bool(tf.tf) and len(tf.static) >= 3 or
-                          not (proc.alive() and sim.alive()), RECEIVE_TIMEOUT_S), \
-        proc.tail() + sim.tail()
+    # The run counts from robot_state_publisher's first state on: this test's reader may
+    # lag behind it (under a CPU hog its first states of a run were ones robot_state_
+    # publisher's new subscription never had: 6 of 762, 1 run in 8), so the window
+    # opens once it has been reading a while and keeps the states from its first /tf on.
+    assert ros.spin_until(lambda: bool(states) and len(tf.tf) >= STEADY_TF and
+                          len(tf.static) >= 3 or not (proc.alive() and sim.alive()),
+                          RECEIVE_TIMEOUT_S), proc.tail() + sim.tail()
     assert js_sub.get_publisher_count() == 1
+    first_tf = min(tf.tf)
     states.clear()
     ros.spin_for(SIM_RUN_S)
-    run = list(states)
-    assert ros.spin_until(lambda: _stamp_ns(run[-1].header) in tf.tf, RECEIVE_TIMEOUT_S)
+    run = [m for m in states if _stamp_ns(m.header) >= first_tf]
+    stamps = [_stamp_ns(m.header) for m in run]
+    ros.spin_until(lambda: all(s in tf.tf for s in stamps), RECEIVE_TIMEOUT_S)
     assert len(run) >= 0.5 * SIM_RUN_S * 250
     missing = [k for k, m in enumerate(run) if _stamp_ns(m.header) not in tf.tf]
     assert not missing, (f"{len(missing)} of {len(run)} /joint_states without /tf, "
