@@ -260,6 +260,7 @@ class MotionServer(Node):
         self._newest_stamp = 0.0
         self._pending_pose: tuple[float, np.ndarray] | None = None
         self._goals_running = 0
+        self._goals_accepted = 0          # accepted by _on_goal, not yet ended
         self._trajectory_pub = self.create_publisher(JointTrajectory,
                                                      names.JTC_JOINT_TRAJECTORY, qos.COMMAND)
         self._plan_pub = self.create_publisher(JointTrajectory, names.PLANNED_TRAJECTORY,
@@ -581,9 +582,13 @@ class MotionServer(Node):
 
     # --- action -------------------------------------------------------------------------
     def _on_goal(self, _goal: ExecuteMotion.Goal) -> GoalResponse:
-        if self._active is not None:
+        """Accept a goal unless a motion runs or an accepted goal is still before its
+        motion (waiting for a state, planning): a second goal then is rejected here, not
+        accepted and aborted with "another motion is running"."""
+        if self._active is not None or self._goals_accepted:
             self.get_logger().warning("goal rejected: a motion is running (cancel it first)")
             return GoalResponse.REJECT
+        self._goals_accepted += 1
         return GoalResponse.ACCEPT
 
     async def _sleep(self, seconds: float) -> None:
@@ -603,6 +608,7 @@ class MotionServer(Node):
             return await self._run_goal(goal_handle)
         finally:
             self._goals_running -= 1
+            self._goals_accepted = max(self._goals_accepted - 1, 0)
             self._release_memory(after=goal_handle)
 
     async def _run_goal(self, goal_handle) -> ExecuteMotion.Result:
