@@ -33,6 +33,8 @@ STILL_TOL_RAD = 1e-4
 #: A host stall of the streamer this long must not starve the robot (issue: 100 ms).
 STALL_S = 0.1
 SETTLE_TIMEOUT_S = 10.0
+#: Bound of pushing A2 into its end stop until the test sees it there (s).
+PUSH_TIMEOUT_S = 10.0
 #: The robot follows a jerk-limited profile: |dv| <= a_max dt, plus tracking slack.
 ACCEL_TOL = 1.05
 
@@ -293,10 +295,19 @@ def test_a_robot_pushed_into_its_end_stop_takes_the_next_goal(stack):
     tau = Dynamics().gravity_torques(stack.q)
     tau[1] = -model.tau_max[1] * 10.0
     worst = 0.0
-    for _ in range(100):
+
+    def push() -> bool:
+        nonlocal worst
         effort.publish(Float64MultiArray(data=tau.tolist()))
         stack.ros.spin_for(0.01)
         worst = max(worst, model.q_min[1] - stack.q[1])
+        return worst > 0.0
+    # Pushed until this test sees A2 past its limit (bounded: the first commands may
+    # leave before sim_robot's reader matched, and this test's reader may lag), then a
+    # second more against the stop.
+    assert stack.ros.spin_until(push, PUSH_TIMEOUT_S), stack.logs()
+    for _ in range(100):
+        push()
     assert 0.0 < worst <= math.radians(0.5), math.degrees(worst)
     stack.ros.spin_for(0.5)
     reset = stack.ros.node.create_client(Trigger, names.SIM_RESET)
