@@ -515,15 +515,30 @@ static long track(Chain *c, Track *tr, long count, long *clamped, int *result)
 
 /* -- Python ---------------------------------------------------------------------------- */
 
-/* A writable C-contiguous float64 buffer of n values. */
-static int get_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
-                      const char *what)
+/* A C-contiguous float64 buffer of any length; *n its number of values. */
+static int get_array(PyObject *obj, Py_buffer *view, Py_ssize_t *n, int writable,
+                     const char *what)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(obj, view, flags) < 0)
         return -1;
-    if (view->itemsize != sizeof(double) || !view->format || strcmp(view->format, "d") != 0
-        || view->len != n * (Py_ssize_t)sizeof(double)) {
+    if (view->itemsize != sizeof(double) || !view->format || strcmp(view->format, "d") != 0) {
+        PyErr_Format(PyExc_ValueError, "%s: expected a contiguous float64 array", what);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / (Py_ssize_t)sizeof(double);
+    return 0;
+}
+
+/* A C-contiguous float64 buffer of exactly n values (writable if asked). */
+static int get_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
+                      const char *what)
+{
+    Py_ssize_t len;
+    if (get_array(obj, view, &len, writable, what) < 0)
+        return -1;
+    if (len != n) {
         PyErr_Format(PyExc_ValueError, "%s: expected a contiguous float64 array of %zd "
                      "values", what, n);
         PyBuffer_Release(view);
@@ -734,22 +749,6 @@ static PyObject *Chain_servo_steps(Chain *self, PyObject *const *args, Py_ssize_
     return Py_BuildValue("(li)", done, result);
 }
 
-/* A C-contiguous float64 buffer of any length; *n its number of values. */
-static int get_array(PyObject *obj, Py_buffer *view, Py_ssize_t *n, int writable,
-                     const char *what)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return -1;
-    if (view->itemsize != sizeof(double) || !view->format || strcmp(view->format, "d") != 0) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a contiguous float64 array", what);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    *n = view->len / (Py_ssize_t)sizeof(double);
-    return 0;
-}
-
 /* evaluate(s, matrix, out): the reference [q; v; a; tau_ff] (24,) at s (s) into the
  * segment, from its (6, 24) power-basis matrix. */
 static PyObject *kernel_evaluate(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
@@ -878,16 +877,13 @@ static PyObject *Chain_track_steps(Chain *self, PyObject *const *args, Py_ssize_
     for (int j = 0; j < 8 && ok; j++) {
         if (j == 6 && args[at[j]] == Py_None)
             continue;
-        if (get_array(args[at[j]], &b[j], &len[j], j == 4, names[j]) < 0) {
+        len[j] = want[j];
+        if ((want[j] < 0 ? get_array(args[at[j]], &b[j], &len[j], j == 4, names[j])
+                         : get_buffer(args[at[j]], &b[j], want[j], j == 4, names[j])) < 0) {
             ok = 0;
             break;
         }
         have[j] = 1;
-        if (want[j] >= 0 && len[j] != want[j]) {
-            PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", names[j],
-                         want[j], len[j]);
-            ok = 0;
-        }
     }
     if (ok && (len[3] != len[2] * MATRIX || tr.k < 0 || tr.k >= len[0] || len[0] < 1)) {
         PyErr_SetString(PyExc_ValueError, "track_steps: chunk, chunk_t0, times or k do not "

@@ -322,8 +322,8 @@ SEGMENT_CHUNK = 32
 
 
 def segment_matrices(points: TrajectoryPoints, start: float, first: int, last: int
-                     ) -> tuple[list[float], np.ndarray]:
-    """(start times (s), (K, 6, 24) power-basis matrices) of segments ``first`` ..
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(start times (K,) s, (K, 6, 24) power-basis matrices) of segments ``first`` ..
     ``last - 1`` (``first`` >= 1; segment k runs from point k - 1 to point k).
 
     :func:`segment_coefficients` and :meth:`TrajectorySampler._enter` for many segments
@@ -362,7 +362,7 @@ def segment_matrices(points: TrajectoryPoints, start: float, first: int, last: i
     if still.any():
         matrices[still] = 0.0
         matrices[still, 0, :n] = q1[still]
-    return t0.tolist(), matrices
+    return t0, matrices
 
 
 class TrajectorySampler:
@@ -394,8 +394,7 @@ class TrajectorySampler:
         self._seg_t0 = 0.0
         self.index = 0
         self._chunk_first = 0
-        self._chunk_t0: list[float] = []
-        self._chunk_t0_array = np.zeros(0)
+        self._chunk_t0 = np.zeros(0)
         self._chunk = np.zeros((0, 6, 4 * N_JOINTS))
 
     @property
@@ -411,10 +410,9 @@ class TrajectorySampler:
                 last = min(k + SEGMENT_CHUNK, len(self.points.t))
                 self._chunk_t0, self._chunk = segment_matrices(self.points, self.start, k,
                                                                last)
-                self._chunk_t0_array = np.array(self._chunk_t0)
                 self._chunk_first, j = k, 0
             self._matrix = self._chunk[j]
-            self._seg_t0 = self._chunk_t0[j]
+            self._seg_t0 = float(self._chunk_t0[j])
         else:
             self._seg_t0, self._matrix = self.segment_matrix(0)
         self._segment = k
@@ -522,12 +520,12 @@ class TrajectorySampler:
             return 0, 0
         done, k_new, clamped = physics.track_steps(
             count, self.start, self.points.t, k, self._seg_t0, self._matrix,
-            self._chunk_first, self._chunk_t0_array, self._chunk, self._packed, limits,
+            self._chunk_first, self._chunk_t0, self._chunk, self._packed, limits,
             tol, t_stop, gains)
         if k_new != k:
             j = k_new - self._chunk_first
             self._matrix = self._chunk[j]
-            self._seg_t0 = self._chunk_t0[j]
+            self._seg_t0 = float(self._chunk_t0[j])
             self.index = self._segment = k_new
         return done, clamped
 

@@ -279,6 +279,36 @@ def trajectory_msg(joint_names: Sequence[str], stamp: float, t: np.ndarray,
     return msg
 
 
+class _CdrWriter:
+    """XCDR1 bytes of a message, field by field, in ``order`` ('<' little-endian with
+    :data:`CDR_LE_HEADER`, '>' big-endian); alignment counts from the body's start."""
+
+    def __init__(self, order: str = "<") -> None:
+        self.order = order
+        self.buf = bytearray(CDR_LE_HEADER if order == "<" else b"\x00\x00\x00\x00")
+
+    @property
+    def offset(self) -> int:
+        """Bytes written so far, the encapsulation header included."""
+        return len(self.buf)
+
+    def pad(self, n: int) -> None:
+        self.buf.extend(bytes(-(len(self.buf) - len(CDR_LE_HEADER)) % n))
+
+    def u32(self, value: int) -> None:
+        self.pad(4)
+        self.buf.extend(struct.pack(self.order + "I", value))
+
+    def stamp(self, sec: int, nanosec: int) -> None:
+        self.pad(4)
+        self.buf.extend(struct.pack(self.order + "iI", sec, nanosec))
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8") + b"\0"
+        self.u32(len(raw))
+        self.buf.extend(raw)
+
+
 def joint_state_layout(joint_names: Sequence[str], frame_id: str = ""
                        ) -> tuple[bytearray, tuple[int, int, int, int]]:
     """A CDR ``sensor_msgs/JointState`` of these names, zero stamp and six zeros in each
@@ -287,33 +317,20 @@ def joint_state_layout(joint_names: Sequence[str], frame_id: str = ""
     template that a writer fills in place (sim_robot: ``_physics_kernel.pack_state``)
     and publishes as it is. Equal to ``serialize_message`` of that message (tested).
     """
-    order = "<" if sys.byteorder == "little" else ">"
-    buf = bytearray(CDR_LE_HEADER if order == "<" else b"\x00\x00\x00\x00")
-    body = len(buf)
-
-    def pad(n: int) -> None:
-        buf.extend(bytes(-(len(buf) - body) % n))
-
-    def string(text: str) -> None:
-        pad(4)
-        raw = text.encode("utf-8") + b"\x00"
-        buf.extend(struct.pack(order + "I", len(raw)) + raw)
-
-    stamp = len(buf)
-    buf.extend(bytes(8))
-    string(frame_id)
-    pad(4)
-    buf.extend(struct.pack(order + "I", len(joint_names)))
+    cdr = _CdrWriter("<" if sys.byteorder == "little" else ">")
+    stamp = cdr.offset
+    cdr.stamp(0, 0)
+    cdr.string(frame_id)
+    cdr.u32(len(joint_names))
     for name in joint_names:
-        string(name)
+        cdr.string(name)
     values = []
     for _ in range(3):
-        pad(4)
-        buf.extend(struct.pack(order + "I", len(joint_names)))
-        pad(8)
-        values.append(len(buf))
-        buf.extend(bytes(8 * len(joint_names)))
-    return buf, (stamp, *values)
+        cdr.u32(len(joint_names))
+        cdr.pad(8)
+        values.append(cdr.offset)
+        cdr.buf.extend(bytes(8 * len(joint_names)))
+    return cdr.buf, (stamp, *values)
 
 
 def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
@@ -330,24 +347,15 @@ def trajectory_cdr(joint_names: Sequence[str], stamp: float, t: np.ndarray,
     """
     t, arrays = _trajectory_arrays(t, q, v, a)
     arrays.append(np.empty((len(t), 0)))        # no efforts
-    buf = bytearray(CDR_LE_HEADER)
-
-    def pad(n: int) -> None:
-        buf.extend(bytes(-(len(buf) - len(CDR_LE_HEADER)) % n))
-
-    def string(text: str) -> None:
-        data = text.encode()
-        pad(4)
-        buf.extend(struct.pack("<I", len(data) + 1) + data + b"\0")
+    cdr = _CdrWriter()
     header = _header_stamp(stamp)
-    buf.extend(struct.pack("<iI", header.sec, header.nanosec))
-    string(frame_id)
-    pad(4)
-    buf.extend(struct.pack("<I", len(joint_names)))
+    cdr.stamp(header.sec, header.nanosec)
+    cdr.string(frame_id)
+    cdr.u32(len(joint_names))
     for name in joint_names:
-        string(name)
-    pad(4)
-    buf.extend(struct.pack("<I", len(t)))
+        cdr.string(name)
+    cdr.u32(len(t))
+    buf = cdr.buf
     sec = np.floor(t)
     nanosec = np.rint((t - sec) * 1e9).astype(np.int64)
     sec = sec.astype(np.int64) + (nanosec >= 1_000_000_000)
@@ -509,27 +517,27 @@ def path_cdr(frame_id: str, stamp: float, X: np.ndarray) -> bytes:
         p, quat = position_quaternion_from_pose(X)
         values[:, :3], values[:, 3:] = p, quat
     time_ = seconds_to_time(stamp)
-    name = frame_id.encode("utf-8") + b"\0"
-    buf = bytearray(CDR_LE_HEADER)
-    body = len(buf)
-
-    def element_prefix(offset: int) -> bytes:
-        """A PoseStamped's header from body ``offset`` (4-aligned) to its Pose (8-aligned)."""
-        head = struct.pack("<iII", time_.sec, time_.nanosec, len(name)) + name
-        return head + bytes(-(offset + len(head)) % 8)
-
-    buf.extend(struct.pack("<iII", time_.sec, time_.nanosec, len(name)) + name)
-    buf.extend(bytes(-(len(buf) - body) % 4))
-    buf.extend(struct.pack("<I", len(X)))
+    cdr = _CdrWriter()
+    cdr.stamp(time_.sec, time_.nanosec)
+    cdr.string(frame_id)
+    cdr.u32(len(X))
     if not len(X):
-        return bytes(buf)
-    buf.extend(element_prefix(len(buf) - body))
-    buf.extend(values[0].tobytes())
-    prefix = np.frombuffer(element_prefix(len(buf) - body), dtype=np.uint8)
+        return bytes(cdr.buf)
+    # Every PoseStamped: its header from a 4-aligned offset, padding, the pose's seven
+    # doubles; from the second on they all start 8-aligned, so their bytes are one row.
+    cdr.stamp(time_.sec, time_.nanosec)
+    cdr.string(frame_id)
+    cdr.pad(8)
+    cdr.buf.extend(values[0].tobytes())
+    row = _CdrWriter()          # from body offset 0: 8-aligned, as every later element
+    row.stamp(time_.sec, time_.nanosec)
+    row.string(frame_id)
+    row.pad(8)
+    prefix = np.frombuffer(bytes(row.buf[len(CDR_LE_HEADER):]), dtype=np.uint8)
     rows = np.empty((len(X) - 1, len(prefix) + 56), dtype=np.uint8)
     rows[:, :len(prefix)] = prefix
     rows[:, len(prefix):] = values[1:].view(np.uint8).reshape(-1, 56)
-    return bytes(buf) + rows.tobytes()
+    return bytes(cdr.buf) + rows.tobytes()
 
 
 def fill_trajectory_point(msg: JointTrajectoryPoint, q: np.ndarray, v: np.ndarray,
