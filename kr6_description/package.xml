@@ -6,6 +6,7 @@
   <maintainer email="kr6@example.com">kr6 developers</maintainer>
   <license>Apache-2.0</license>
 
+  <depend>rcl</depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -1,9 +1,26 @@
+import os
+import sys
 from glob import glob
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "kr6_description"
+#: Header packages the relay's rcl calls include (include/<package>/ of a ROS prefix).
+RCL_HEADERS = ("rcl", "rcutils", "rmw", "rosidl_runtime_c", "rosidl_typesupport_interface",
+               "rosidl_dynamic_typesupport", "type_description_interfaces", "service_msgs",
+               "builtin_interfaces", "rcl_yaml_param_parser")
+
+
+def _ros_prefix() -> Path:
+    """The prefix whose rcl the relay builds against: the first of AMENT_PREFIX_PATH and
+    this Python's prefix (the pip-installed Jazzy) that has rcl's headers."""
+    candidates = [*os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep), sys.prefix]
+    for prefix in filter(None, candidates):
+        if (Path(prefix) / "include/rcl/rcl/rcl.h").is_file():
+            return Path(prefix)
+    raise RuntimeError("no rcl headers (include/rcl/rcl/rcl.h) in AMENT_PREFIX_PATH or "
+                       f"{sys.prefix}: install ROS 2 Jazzy's rclpy first (./kr6 setup)")
 
 
 def _tree(root: str) -> list[tuple[str, list[str]]]:
@@ -26,8 +43,16 @@ setup(
         ("share/" + package_name + "/params", glob("kr6_description/params/*.yaml")),
         *_tree("moveit_config/kr6_2_moveit_config"),
     ],
+    # robot_state_publisher's /joint_states -> /tf relay in C, on rcl: _tf_relay.c says why.
+    ext_modules=[Extension(
+        "kr6_description._tf_relay", ["kr6_description/_tf_relay.c"],
+        include_dirs=[str(_ros_prefix() / "include" / h) for h in RCL_HEADERS],
+        library_dirs=[str(_ros_prefix() / "lib")],
+        runtime_library_dirs=[str(_ros_prefix() / "lib")],
+        libraries=["rcl", "rmw", "rcutils"],
+        extra_compile_args=["-O2", "-fno-fast-math", "-ffp-contract=off"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="kr6 developers",
     maintainer_email="kr6@example.com",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

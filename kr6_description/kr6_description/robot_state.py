@@ -20,9 +20,16 @@ with the fast sim's ~8,000 messages/s):
 The bytes are written here, without rclpy (XCDR1 little endian, alignment counted from
 the body after the 4-byte encapsulation header): per name order, a template of the
 whole TFMessage is built once; per message only the stamps and the 7 doubles of each
-transform (translation, quaternion x, y, z, w) are packed in. All transforms of a message
-come from one matrix product ``M @ [q_1..q_n, sin(q_i/2).., cos(q_i/2).., 1]`` (the
-quaternion ``Q_origin ⊗ (axis sin(q/2), cos(q/2))`` is linear in sin and cos).
+transform (translation, quaternion x, y, z, w) are packed in. Each transform is
+``C0 + C1 q + C2 sin(q/2) + C3 cos(q/2)`` (:func:`motion_matrix`: the quaternion
+``Q_origin ⊗ (axis sin(q/2), cos(q/2))`` is linear in sin and cos), for all joints of a
+message in four numpy operations.
+
+robot_state_publisher's thread runs the messages that need no decision of Python in C
+(:mod:`kr6_description._tf_relay`: take, the same arithmetic, publish, on rcl): those of
+the name order published last (:meth:`RobotStateCore.native_order`), due, finite; it
+hands every other message to :meth:`RobotStateCore.tf_from_joint_state` and the core
+accounts for what it published (:meth:`RobotStateCore.native_published`).
 """
 
 from __future__ import annotations
@@ -226,6 +233,23 @@ def joint_state_names(data: bytes) -> tuple[int, int, list[str]]:
     return start, _BODY + (offset - _BODY + 3) // 4 * 4, names
 
 
+def name_block_mask(key: bytes) -> bytes:
+    """0xff for every byte of a little-endian CDR name sequence (``key``, starting
+    4-aligned) that carries its count, lengths or characters, 0x00 for padding: the
+    serializer leaves padding bytes as they were (rclpy's writes whatever its buffer
+    held), so two messages with the same names may differ there."""
+    mask = bytearray(len(key))
+    mask[:4] = b"\xff" * 4
+    (count,) = _U32_LE.unpack_from(key, 0)
+    offset = 4
+    for _ in range(count):
+        offset = (offset + 3) // 4 * 4
+        (length,) = _U32_LE.unpack_from(key, offset)
+        mask[offset:offset + 4 + length] = b"\xff" * (4 + length)
+        offset += 4 + length
+    return bytes(mask)
+
+
 def joint_state_positions(data: bytes, names_end: int) -> tuple[float, ...]:
     """The ``position`` sequence (rad or m) of a CDR JointState whose names end at
     ``names_end`` (see :func:`joint_state_names`)."""
@@ -281,15 +305,26 @@ def joint_state_batch(data: Sequence[bytes]) -> tuple[np.ndarray, list[tuple[flo
 @dataclass
 class _NameOrder:
     """What one JointState name order maps to: the movable joints it names (URDF order),
-    their index in the message, the CDR template of their TFMessage."""
+    their index in the message (``index``), their motion matrices ``coeffs`` (n, 7, 4)
+    (:func:`motion_matrix`), the CDR template of their TFMessage; ``key`` the CDR bytes of
+    the name sequence it was first seen with."""
 
     n_names: int
     joints: list[int]
+    index: list[int]
     pick: Callable[[Sequence[float]], Sequence[float]]
-    M: np.ndarray
+    coeffs: np.ndarray
     template: bytearray
     stamp_offsets: list[int]
     value_offsets: list[int]
+    key: bytes = b""
+
+    def native_args(self) -> tuple:
+        """The arguments of :meth:`kr6_description._tf_relay.Relay.set_order`."""
+        return (self.n_names, self.key, name_block_mask(self.key),
+                np.array(self.index, dtype=np.int64), self.coeffs, bytes(self.template),
+                np.array(self.stamp_offsets, dtype=np.int64),
+                np.array(self.value_offsets, dtype=np.int64))
 
 
 @dataclass
@@ -342,6 +377,11 @@ class RobotStateCore:
         self._orders: dict[bytes, _NameOrder | None] = {}
         self._by_names: dict[tuple[str, ...], _NameOrder | None] = {}
 
+    @property
+    def interval_ns(self) -> int:
+        """Least stamp difference (ns) between two /tf of one joint: 1/publish_frequency."""
+        return self._interval_ns
+
     # -- /tf_static ----------------------------------------------------------------------
 
     def static_message(self, stamp_ns: int) -> bytes:
@@ -382,7 +422,10 @@ class RobotStateCore:
             if len(self._by_names) >= MAX_NAME_ORDERS:
                 self._by_names.clear()
             self._by_names[names_key] = self._new_order(names)
-        order = self._orders[bytes(data[start:end])] = self._by_names[names_key]
+        key = bytes(data[start:end])
+        order = self._orders[key] = self._by_names[names_key]
+        if order is not None and not order.key:
+            order.key = key
         return order, end
 
     def _new_order(self, names: Sequence[str]) -> _NameOrder | None:
@@ -397,14 +440,10 @@ class RobotStateCore:
         p = self.frame_prefix
         template, stamps, values = tf_message_template(
             [(p + self.movable[j].parent, p + self.movable[j].child) for j in joints])
-        n = len(joints)
-        M = np.zeros((7 * n, 3 * n + 1))
-        for row, j in enumerate(joints):
-            C = self._C[j]
-            M[7 * row:7 * row + 7, [row, n + row, 2 * n + row, 3 * n]] = C[:, [1, 2, 3, 0]]
         index = [k for _j, k in picked]
-        return _NameOrder(len(names), joints, lambda positions: [positions[k] for k in index],
-                          M, template, stamps, values)
+        return _NameOrder(len(names), joints, index,
+                          lambda positions: [positions[k] for k in index],
+                          np.array([self._C[j] for j in joints]), template, stamps, values)
 
     def tf_from_joint_state(self, data: bytes) -> bytes | None:
         """CDR ``/tf`` TFMessage for one CDR JointState, or None when it is not published
@@ -427,17 +466,34 @@ class RobotStateCore:
             counts.invalid += 1
             return None
         half = [0.5 * x for x in q]
-        out = (order.M @ np.array([*q, *map(math.sin, half), *map(math.cos, half),
-                                   1.0])).tolist()
+        C = order.coeffs            # the C relay's operations, in its order (libm sin, cos)
+        out = (C[:, :, 0] + C[:, :, 1] * np.array(q)[:, None]
+               + C[:, :, 2] * np.array([math.sin(h) for h in half])[:, None]
+               + C[:, :, 3] * np.array([math.cos(h) for h in half])[:, None]).tolist()
         buf = order.template
         for k, (s, o) in enumerate(zip(order.stamp_offsets, order.value_offsets)):
             _STAMP_LE.pack_into(buf, s, sec, nanosec)
-            _TRANSFORM_LE.pack_into(buf, o, *out[7 * k:7 * k + 7])
+            _TRANSFORM_LE.pack_into(buf, o, *out[k])
         for j in order.joints:
             self._last_ns[j] = stamp
         self._uniform = (order, stamp)
         counts.published += 1
         return bytes(buf)
+
+    def native_order(self) -> tuple[_NameOrder | None, int | None]:
+        """(the name order published last, its stamp in ns): what the C relay may
+        publish by itself (its next message must be at least one interval newer); (None,
+        None) before the first /tf or after time went backwards."""
+        return self._uniform if self._uniform is not None else (None, None)
+
+    def native_published(self, order: _NameOrder, published: int, last_ns: int) -> None:
+        """Account for ``published`` messages of ``order`` that the C relay published,
+        the last one stamped ``last_ns``."""
+        if published:
+            self.counts.published += published
+            for j in order.joints:
+                self._last_ns[j] = last_ns
+            self._uniform = (order, last_ns)
 
     def _due(self, order: _NameOrder, stamp: int) -> bool:
         """Upstream's rule: publish when the stamp is at least one interval past the

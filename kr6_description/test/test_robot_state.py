@@ -18,8 +18,10 @@ from kr6_description import default_model
 from kr6_description.dh import dh_chain
 from kr6_description.poses import (pose_from_position_quaternion, quaternion_from_rotation,
                                    rotation_from_rpy)
+from kr6_description._tf_relay import Relay
 from kr6_description.robot_state import (RobotStateCore, RobotStateError, joint_state_names,
-                                         joint_state_positions, urdf_joints, urdf_root_link)
+                                         joint_state_positions, name_block_mask, urdf_joints,
+                                         urdf_root_link)
 from kr6_description.robot_state_publisher import RobotStatePublisher
 from kr6_description.urdf import generate_urdf
 
@@ -325,3 +327,38 @@ def test_no_tf_is_computed_while_no_reader_matches_then_each_is_the_cores():
     reference = RobotStateCore(urdf)
     assert tf_pub.sent == [reference.tf_from_joint_state(d) for d in states[4:]]
     assert node._unheard == 4 and node.core.counts.published == 6
+
+
+def test_the_name_block_mask_marks_counts_lengths_and_characters_not_padding():
+    names = ["joint_a1", "a", "ab", "abc", "abcd"]
+    data = joint_state(names, np.zeros(5), 10**9)
+    start, end, parsed = joint_state_names(data)
+    assert parsed == names
+    mask = name_block_mask(data[start:end])
+    assert len(mask) == end - start
+    assert mask.count(0xFF) == 4 + sum(4 + len(n) + 1 for n in names)
+    offset = 4
+    for name in names:                     # each string: 4-aligned length, chars, NUL
+        offset = (offset + 3) // 4 * 4
+        assert mask[offset:offset + 4 + len(name) + 1] == b"\xff" * (4 + len(name) + 1)
+        offset += 4 + len(name) + 1
+    assert set(mask[offset:]) <= {0}
+
+
+def test_the_relay_refuses_bad_arguments():
+    with pytest.raises(ValueError, match="null"):
+        Relay(0, 0, MS, False)
+    with pytest.raises(ValueError, match="negative"):
+        Relay(1, 1, -1, False)
+    relay = Relay(1, 1, MS, False)         # addresses only used by drain
+    order = dict(n_names=6, key=b"\x00" * 8, mask=b"\xff" * 8,
+                 pick=np.arange(6, dtype=np.int64), coeffs=np.zeros((6, 7, 4)),
+                 template=bytes(400), stamps=np.full(6, 8, dtype=np.int64),
+                 values=np.full(6, 16, dtype=np.int64))
+    relay.set_order(*order.values())
+    for bad, problem in ((dict(mask=b"\xff" * 7), "mask"),
+                         (dict(pick=np.arange(1, 7, dtype=np.int64)), "out of range"),
+                         (dict(values=np.full(6, 399, dtype=np.int64)), "out of range"),
+                         (dict(coeffs=np.zeros((5, 7, 4))), "coeffs")):
+        with pytest.raises(ValueError, match=problem):
+            relay.set_order(*{**order, **bad}.values())

@@ -254,12 +254,14 @@ def test_joint_states_are_read_only_while_tf_has_a_reader(ros):
                           RECEIVE_TIMEOUT_S), proc.tail()
     _tf_from_every_state(ros, proc, pub, again, k, rng)
     assert proc.stop() == 0, proc.tail()
-    counts = re.search(r"(\d+) /tf messages; not published: (\d+) while no one subscribed.*"
-                       r"subscribed to /joint_states (\d+) time", proc.tail())
+    counts = re.search(r"(\d+) /tf messages \((\d+) by the C relay\); not published: (\d+) "
+                       r"while no one subscribed.*subscribed to /joint_states (\d+) time",
+                       proc.tail())
     assert counts, proc.tail()
     assert int(counts.group(1)) == received + again.tf_count, (counts.groups(), received,
                                                                again.tf_count)
-    assert int(counts.group(3)) == 2, counts.groups()
+    assert int(counts.group(4)) == 2, counts.groups()
+    assert int(counts.group(2)) > 0, counts.groups()       # the C relay published most
 
 
 def test_a_bad_parameter_stops_the_node_with_a_reason(ros):

@@ -6,7 +6,9 @@ callback per message tops out near 5,000 msgs/s. :class:`RawSubscriptionThread` 
 the subscription out of the executor (:class:`NotForTheExecutor`) and waits on just it
 and a wake-up guard condition; when woken it takes every waiting message as CDR bytes
 (``raw=True``, no deserialisation) and hands each to the callback, in order. The node's
-other entities stay with the executor spinning in the main thread.
+other entities stay with the executor spinning in the main thread. What takes a message
+can be replaced (:attr:`RawSubscriptionThread.take`: robot_state_publisher's C relay
+publishes most messages itself and hands the thread only the others).
 """
 
 from __future__ import annotations
@@ -43,6 +45,14 @@ class RawSubscriptionThread(WaitThread):
             msg_type, topic, _never_called, qos_profile, callback_group=self._group, raw=True,
             qos_overriding_options=qos_overriding_options)
         self.errors = 0
+        #: () -> the next message's bytes, None when none is waiting; called by the
+        #: thread only, while it holds the subscription's handle. Default: rclpy's take.
+        self.take: Callable[[], bytes | None] = self.take_message
+
+    def take_message(self) -> bytes | None:
+        """The next waiting message as CDR bytes (rclpy), or None."""
+        taken = self.subscription.handle.take_message(self.subscription.msg_type, True)
+        return None if taken is None else taken[0]
 
     def stop(self) -> None:
         """Stop the thread (bounded wait); the subscription stays until the node goes."""
@@ -59,7 +69,7 @@ class RawSubscriptionThread(WaitThread):
 
     def _run(self) -> None:
         context = self._node.context
-        handle, msg_type = self.subscription.handle, self.subscription.msg_type
+        handle, take = self.subscription.handle, self.take
         timeout_ns = int(WAIT_SLICE_S * 1e9)
         wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
         period, stopped, callback = self._min_period_s, self._stopped, self._handle
@@ -73,9 +83,17 @@ class RawSubscriptionThread(WaitThread):
                     if not wait_set.is_ready("subscription", 0):
                         continue
                     woken = time.monotonic()
-                    while self._running and \
-                            (taken := handle.take_message(msg_type, True)) is not None:
-                        callback(taken[0])
+                    while self._running:
+                        try:
+                            data = take()
+                        except InvalidHandle:
+                            raise
+                        except Exception as exc:    # noqa: BLE001 -- e.g. an rcl error
+                            self._failed(f"take failed: {exc!r}")
+                            break
+                        if data is None:
+                            break
+                        callback(data)
                     if period > 0.0:
                         stopped.wait(period - (time.monotonic() - woken))
         except InvalidHandle:            # the node is being destroyed
@@ -92,10 +110,13 @@ class RawSubscriptionThread(WaitThread):
             if not self._node.context.ok():      # shutting down: publishing fails
                 self._running = False
                 return
-            self.errors += 1
-            if self.errors <= LOGGED_ERRORS or self.errors % 1000 == 0:
-                self._node.get_logger().error(f"{self.subscription.topic_name}: message "
-                                              f"{self.errors} failed: {exc!r}")
+            self._failed(f"message failed: {exc!r}")
+
+    def _failed(self, what: str) -> None:
+        self.errors += 1
+        if self.errors <= LOGGED_ERRORS or self.errors % 1000 == 0:
+            self._node.get_logger().error(f"{self.subscription.topic_name}: {what} "
+                                          f"({self.errors} errors)")
 
 
 def _never_called(msg: Any) -> None:

@@ -1,0 +1,367 @@
+/* robot_state_publisher's /joint_states -> /tf relay in C, on rcl.
+ *
+ * Relay(subscription, publisher, interval_ns, ignore_timestamp): subscription and
+ * publisher are the addresses of rclpy's rcl_subscription_t and rcl_publisher_t
+ * (``handle.pointer``); the caller keeps both handles alive (``with handle:``) while it
+ * drains.
+ *
+ * set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets):
+ * the JointState name order that robot_state_publisher's core published last
+ * (RobotStateCore.native_order): key the CDR bytes of its name sequence of n_names
+ * names, compared where mask is 0xff (not the padding: robot_state.name_block_mask), pick the index in the message of each movable
+ * joint it names (URDF order), coeffs (n, 7, 4) float64 with a transform's 7 doubles
+ * [p; quat_xyzw] = C0 + C1 q + C2 sin(q/2) + C3 cos(q/2), the CDR TFMessage template
+ * and the byte offsets of each transform's stamp and doubles.
+ *
+ * drain(last_ns) -> (published, last_ns, pending): takes /joint_states messages as
+ * serialized bytes (rcl_take_serialized_message) until none is waiting; each one of the
+ * order above whose stamp is due (at least interval_ns past last_ns, or any stamp with
+ * ignore_timestamp), little endian, with as many positions as names and finite
+ * positions of the movable joints, is turned into its /tf and published
+ * (rcl_publish_serialized_message). The first message that needs anything else (another
+ * name order, a throttled, unstamped or backwards stamp, non-finite positions, big
+ * endian, malformed) ends the drain and is returned as ``pending`` bytes, for the Python
+ * core (RobotStateCore.tf_from_joint_state) to decide; None when nothing is waiting.
+ * last_ns None: the core has no such order (none published yet, or time went
+ * backwards): the next message goes to Python. The GIL is released while draining.
+ *
+ * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
+ * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
+ *
+ * Why: at 250 Hz robot_state_publisher's Python take, compute and publish cost 6-10 % of
+ * a core (cold caches at every wake-up), and the fast sim's 14,000 messages a second
+ * saturated it: a third of /tf missing (bench/bench_tf.py, bench/bench_motion.py).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include <rcl/error_handling.h>
+#include <rcl/publisher.h>
+#include <rcl/subscription.h>
+#include <rcutils/allocator.h>
+#include <rmw/serialized_message.h>
+
+#define BODY 4
+#define TAKE_CAPACITY 1024
+
+typedef struct {
+    PyObject_HEAD
+    const rcl_subscription_t *subscription;
+    const rcl_publisher_t *publisher;
+    long long interval_ns;
+    int ignore_timestamp;
+    rmw_serialized_message_t taken;
+    int have_taken;
+    /* the name order */
+    int have_order;
+    unsigned char *key, *mask;
+    Py_ssize_t key_len;
+    Py_ssize_t n_names, n;
+    long long *pick;
+    double *coeffs;                 /* (n, 7, 4) */
+    unsigned char *template;
+    Py_ssize_t template_len;
+    long long *stamp_offsets, *value_offsets;
+} Relay;
+
+static void clear_order(Relay *self)
+{
+    PyMem_RawFree(self->key);
+    PyMem_RawFree(self->mask);
+    PyMem_RawFree(self->pick);
+    PyMem_RawFree(self->coeffs);
+    PyMem_RawFree(self->template);
+    PyMem_RawFree(self->stamp_offsets);
+    PyMem_RawFree(self->value_offsets);
+    self->key = self->mask = self->template = NULL;
+    self->pick = self->stamp_offsets = self->value_offsets = NULL;
+    self->coeffs = NULL;
+    self->have_order = 0;
+}
+
+static void relay_dealloc(Relay *self)
+{
+    clear_order(self);
+    if (self->have_taken && rmw_serialized_message_fini(&self->taken) != RMW_RET_OK)
+        rcutils_reset_error();
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int relay_init(Relay *self, PyObject *args, PyObject *kwds)
+{
+    static char *keywords[] = {"subscription", "publisher", "interval_ns",
+                               "ignore_timestamp", NULL};
+    unsigned long long subscription, publisher;
+    long long interval_ns;
+    int ignore_timestamp;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "KKLp", keywords, &subscription,
+                                     &publisher, &interval_ns, &ignore_timestamp))
+        return -1;
+    if (!subscription || !publisher) {
+        PyErr_SetString(PyExc_ValueError, "subscription and publisher must not be null");
+        return -1;
+    }
+    if (interval_ns < 0) {
+        PyErr_SetString(PyExc_ValueError, "interval_ns must not be negative");
+        return -1;
+    }
+    self->subscription = (const rcl_subscription_t *)(uintptr_t)subscription;
+    self->publisher = (const rcl_publisher_t *)(uintptr_t)publisher;
+    self->interval_ns = interval_ns;
+    self->ignore_timestamp = ignore_timestamp;
+    if (!self->have_taken) {
+        rcutils_allocator_t allocator = rcutils_get_default_allocator();
+        self->taken = rmw_get_zero_initialized_serialized_message();
+        if (rmw_serialized_message_init(&self->taken, TAKE_CAPACITY, &allocator) != RMW_RET_OK) {
+            rcutils_reset_error();
+            PyErr_NoMemory();
+            return -1;
+        }
+        self->have_taken = 1;
+    }
+    return 0;
+}
+
+/* A contiguous buffer of `n` items of `itemsize` bytes (n < 0: any count), copied. */
+static void *copy_buffer(PyObject *obj, Py_ssize_t itemsize, Py_ssize_t n,
+                         Py_ssize_t *count, const char *what)
+{
+    Py_buffer view;
+    void *copy;
+    if (PyObject_GetBuffer(obj, &view, PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    if (view.len % itemsize || (n >= 0 && view.len != n * itemsize)) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, not %zd items of %zd", what,
+                     view.len, n, itemsize);
+        PyBuffer_Release(&view);
+        return NULL;
+    }
+    copy = PyMem_RawMalloc(view.len ? view.len : 1);
+    if (!copy) {
+        PyBuffer_Release(&view);
+        PyErr_NoMemory();
+        return NULL;
+    }
+    memcpy(copy, view.buf, view.len);
+    if (count)
+        *count = view.len / itemsize;
+    PyBuffer_Release(&view);
+    return copy;
+}
+
+static PyObject *relay_set_order(Relay *self, PyObject *args)
+{
+    PyObject *key, *mask, *pick, *coeffs, *template, *stamps, *values;
+    Py_ssize_t n, k, n_names;
+    if (!PyArg_ParseTuple(args, "nOOOOOOO", &n_names, &key, &mask, &pick, &coeffs,
+                          &template, &stamps, &values))
+        return NULL;
+    clear_order(self);
+    if (!(self->key = copy_buffer(key, 1, -1, &self->key_len, "key"))
+        || !(self->mask = copy_buffer(mask, 1, self->key_len, NULL, "mask"))
+        || !(self->pick = copy_buffer(pick, 8, -1, &n, "pick"))
+        || !(self->coeffs = copy_buffer(coeffs, 8, n * 28, NULL, "coeffs"))
+        || !(self->template = copy_buffer(template, 1, -1, &self->template_len, "template"))
+        || !(self->stamp_offsets = copy_buffer(stamps, 8, n, NULL, "stamp_offsets"))
+        || !(self->value_offsets = copy_buffer(values, 8, n, NULL, "value_offsets"))) {
+        clear_order(self);
+        return NULL;
+    }
+    for (k = 0; k < n; k++) {
+        if (self->pick[k] < 0 || self->pick[k] >= n_names
+            || self->stamp_offsets[k] < BODY || self->stamp_offsets[k] + 8 > self->template_len
+            || self->value_offsets[k] < BODY
+            || self->value_offsets[k] + 56 > self->template_len) {
+            clear_order(self);
+            PyErr_SetString(PyExc_ValueError, "pick or offsets out of range");
+            return NULL;
+        }
+    }
+    self->n = n;
+    self->n_names = n_names;
+    self->have_order = 1;
+    Py_RETURN_NONE;
+}
+
+static inline uint32_t u32_at(const unsigned char *data, Py_ssize_t offset)
+{
+    uint32_t value;
+    memcpy(&value, data + offset, 4);
+    return value;
+}
+
+/* 1 when this message is one of the order, due and fit for the fast path; its stamp in
+ * *stamp_ns and the offset of its positions in *positions. */
+static int fits(const Relay *self, const unsigned char *data, Py_ssize_t len,
+                long long last_ns, int have_last, long long *stamp_ns,
+                Py_ssize_t *positions)
+{
+    Py_ssize_t start, end, offset, k;
+    uint32_t frame_id_len, count;
+    int32_t sec;
+    uint32_t nanosec;
+    long long stamp;
+    if (len < BODY + 12 || data[0] != 0 || data[1] != 1)
+        return 0;
+    frame_id_len = u32_at(data, BODY + 8);
+    if (frame_id_len > (uint32_t)len)
+        return 0;
+    start = BODY + (12 + (Py_ssize_t)frame_id_len + 3) / 4 * 4;
+    end = start + self->key_len;
+    if (end + 4 > len)
+        return 0;
+    for (k = 0; k < self->key_len; k++)
+        if ((data[start + k] ^ self->key[k]) & self->mask[k])
+            return 0;
+    count = u32_at(data, end);
+    if ((Py_ssize_t)count != self->n_names)
+        return 0;
+    offset = end + 4;
+    if (count)
+        offset = BODY + (offset - BODY + 7) / 8 * 8;
+    if (offset + 8 * (Py_ssize_t)count > len)
+        return 0;
+    memcpy(&sec, data + BODY, 4);
+    memcpy(&nanosec, data + BODY + 4, 4);
+    stamp = (long long)sec * 1000000000LL + (long long)nanosec;
+    if (!have_last || (!self->ignore_timestamp && stamp < last_ns + self->interval_ns))
+        return 0;
+    for (k = 0; k < self->n; k++) {
+        double q;
+        memcpy(&q, data + offset + 8 * self->pick[k], 8);
+        if (!isfinite(q))
+            return 0;
+    }
+    *stamp_ns = stamp;
+    *positions = offset;
+    return 1;
+}
+
+/* The order's TFMessage for this message, in self->template. */
+static void fill(Relay *self, const unsigned char *data, Py_ssize_t positions)
+{
+    Py_ssize_t k;
+    int i;
+    for (k = 0; k < self->n; k++) {
+        double q, h, s, c, out[7];
+        const double *C = self->coeffs + 28 * k;
+        memcpy(&q, data + positions + 8 * self->pick[k], 8);
+        h = 0.5 * q;
+        s = sin(h);
+        c = cos(h);
+        for (i = 0; i < 7; i++)
+            out[i] = C[4 * i] + C[4 * i + 1] * q + C[4 * i + 2] * s + C[4 * i + 3] * c;
+        memcpy(self->template + self->stamp_offsets[k], data + BODY, 8);
+        memcpy(self->template + self->value_offsets[k], out, sizeof out);
+    }
+}
+
+static PyObject *relay_drain(Relay *self, PyObject *arg)
+{
+    long long last_ns = 0, stamp_ns = 0;
+    int have_last = arg != Py_None, pending = 0, failed = 0;
+    Py_ssize_t published = 0, positions;
+    rcl_ret_t ret = RCL_RET_OK;
+    const char *failure = NULL;
+    PyObject *pending_bytes;
+    if (have_last) {
+        last_ns = PyLong_AsLongLong(arg);
+        if (last_ns == -1 && PyErr_Occurred())
+            return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (;;) {
+        rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+        ret = rcl_take_serialized_message(self->subscription, &self->taken, &info, NULL);
+        if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED)
+            break;
+        if (ret != RCL_RET_OK) {
+            failed = 1;
+            failure = "rcl_take_serialized_message";
+            break;
+        }
+        if (!self->have_order
+            || !fits(self, self->taken.buffer, (Py_ssize_t)self->taken.buffer_length,
+                     last_ns, have_last, &stamp_ns, &positions)) {
+            pending = 1;
+            break;
+        }
+        fill(self, self->taken.buffer, positions);
+        {
+            rmw_serialized_message_t out = rmw_get_zero_initialized_serialized_message();
+            out.buffer = self->template;
+            out.buffer_length = (size_t)self->template_len;
+            out.buffer_capacity = (size_t)self->template_len;
+            out.allocator = rcutils_get_default_allocator();
+            ret = rcl_publish_serialized_message(self->publisher, &out, NULL);
+        }
+        if (ret != RCL_RET_OK) {
+            failed = 1;
+            failure = "rcl_publish_serialized_message";
+            break;
+        }
+        published++;
+        last_ns = stamp_ns;
+        have_last = 1;
+    }
+    Py_END_ALLOW_THREADS
+    if (failed) {
+        PyErr_Format(PyExc_RuntimeError, "%s failed (%d): %s (%zd published before)",
+                     failure, (int)ret, rcl_get_error_string().str, published);
+        rcl_reset_error();
+        return NULL;
+    }
+    if (pending)
+        pending_bytes = PyBytes_FromStringAndSize((const char *)self->taken.buffer,
+                                                  (Py_ssize_t)self->taken.buffer_length);
+    else
+        pending_bytes = Py_NewRef(Py_None);
+    if (!pending_bytes)
+        return NULL;
+    if (have_last)
+        return Py_BuildValue("nLN", published, last_ns, pending_bytes);
+    return Py_BuildValue("nON", published, Py_None, pending_bytes);
+}
+
+static PyMethodDef relay_methods[] = {
+    {"set_order", (PyCFunction)relay_set_order, METH_VARARGS,
+     "set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets)"},
+    {"drain", (PyCFunction)relay_drain, METH_O,
+     "drain(last_ns) -> (published, last_ns, pending bytes or None)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject RelayType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "kr6_description._tf_relay.Relay",
+    .tp_basicsize = sizeof(Relay),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "/joint_states -> /tf relay on rcl (see the module's source)",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)relay_init,
+    .tp_dealloc = (destructor)relay_dealloc,
+    .tp_methods = relay_methods,
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_tf_relay",
+    "robot_state_publisher's /joint_states -> /tf relay in C, on rcl", -1, NULL,
+};
+
+PyMODINIT_FUNC PyInit__tf_relay(void)
+{
+    PyObject *m;
+    if (PyType_Ready(&RelayType) < 0)
+        return NULL;
+    m = PyModule_Create(&module);
+    if (!m)
+        return NULL;
+    if (PyModule_AddObjectRef(m, "Relay", (PyObject *)&RelayType) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
