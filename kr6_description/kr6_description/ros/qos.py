@@ -27,10 +27,19 @@ TF_STATIC_LISTENER = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-#: /tf: tf2_ros's DynamicBroadcasterQoS (reliable, volatile), but depth 1000 instead of
-#: 100: /tf comes at the /joint_states rate (1 kHz, or the fast sim's ~10 kHz), and a
-#: reliable keep-last writer drops what a stalled reader has not acknowledged in time.
-TF = _reliable_volatile(1000)
+#: Depth of the streams that must arrive whole at the fast sim's rate (sim_robot's
+#: /joint_states writer, robot_state_publisher's reader of it and its /tf writer): 0.75 s
+#: of the fast sim's 15,000-27,000 messages a second. A reliable keep-last writer can
+#: resend what a starved reader (or a full shared-memory port) lost only while it still
+#: holds it: with depth 1000 (40-70 ms of the fast sim) /tf missed 0.4-0.7 % of the fast
+#: /joint_states, with 20,000 none (``./kr6 bench tf``). Memory grows only while a reader
+#: lags (at most ~7 MB of JointState, ~12 MB of TFMessage per writer).
+FAST_STREAM_DEPTH = 20_000
+
+#: /tf: tf2_ros's DynamicBroadcasterQoS (reliable, volatile), but deep instead of 100:
+#: /tf comes at the /joint_states rate (250 Hz, or the fast sim's thousands a second),
+#: and a reliable keep-last writer drops what a stalled reader has not acknowledged in time.
+TF = _reliable_volatile(FAST_STREAM_DEPTH)
 
 #: /joint_states and other state streams (reliable; a late sample is still useful).
 STATE = _reliable_volatile(100)
@@ -39,8 +48,9 @@ STATE = _reliable_volatile(100)
 #: and the subscriptions that must see every message (robot_state_publisher: a /tf for
 #: each). Deep, so that host stalls and the fast sim's bursts queue whole: a reliable
 #: keep-last writer overwrites what a reader has not acknowledged yet (with depth 100,
-#: 12 ms of the fast sim's ~8,000 msgs/s, robot_state_publisher missed 2-10 %).
-STATE_CONSUMER = _reliable_volatile(1000)
+#: 12 ms of the fast sim's ~8,000 msgs/s, robot_state_publisher missed 2-10 %; with 1000
+#: 0.4-0.7 % of 15,000-27,000 msgs/s: :data:`FAST_STREAM_DEPTH`).
+STATE_CONSUMER = _reliable_volatile(FAST_STREAM_DEPTH)
 
 #: Command streams to the robot (joint_trajectory_controller/joint_trajectory,
 #: /kr6/effort_command, goal poses): the profile of :data:`STATE`.
