@@ -25,6 +25,16 @@
  * last_ns None: the core has no such order (none published yet, or time went
  * backwards): the next message goes to Python. The GIL is released while draining.
  *
+ * run(wait_set, guard, last_ns, min_period_ns, timeout_ns) -> (status, published,
+ * last_ns, pending): the subscription thread's loop in C. Waits (rcl_wait on rclpy's
+ * wait set of one subscription and one guard condition, both given by address) for
+ * joint states or the guard, drains as above, then waits out min_period_ns from the
+ * wake-up (on the guard alone) before waiting again; returns only for Python: RUN_PENDING
+ * (a message for the core, in pending), RUN_GUARD (the guard was triggered: the thread
+ * is asked to stop), RUN_NO_READER (joint states are waiting but /tf has no reader: the
+ * node counts them, not computed) or RUN_TIMEOUT (timeout_ns without either: the thread
+ * checks its context). published and last_ns as for drain.
+ *
  * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
  * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
  *
@@ -38,14 +48,19 @@
 #include <stdint.h>
 #include <string.h>
 
+#include <time.h>
+
 #include <rcl/error_handling.h>
 #include <rcl/publisher.h>
 #include <rcl/subscription.h>
+#include <rcl/wait.h>
 #include <rcutils/allocator.h>
 #include <rmw/serialized_message.h>
 
 #define BODY 4
 #define TAKE_CAPACITY 1024
+
+enum { RUN_PENDING = 0, RUN_GUARD = 1, RUN_NO_READER = 2, RUN_TIMEOUT = 3 };
 
 typedef struct {
     PyObject_HEAD
@@ -259,71 +274,210 @@ static void fill(Relay *self, const unsigned char *data, Py_ssize_t positions)
     }
 }
 
-static PyObject *relay_drain(Relay *self, PyObject *arg)
+/* What a drain or run did (no Python objects: filled with the GIL released). */
+typedef struct {
+    long long last_ns;
+    int have_last, pending, status;
+    Py_ssize_t published;
+    rcl_ret_t ret;
+    const char *failure;            /* the rcl call that failed, or NULL */
+} Outcome;
+
+/* Take and publish until no joint state is waiting (0) or one is pending (1); -1 with
+ * out->failure on an rcl error. */
+static int drain_waiting(Relay *self, Outcome *out)
 {
-    long long last_ns = 0, stamp_ns = 0;
-    int have_last = arg != Py_None, pending = 0, failed = 0;
-    Py_ssize_t published = 0, positions;
-    rcl_ret_t ret = RCL_RET_OK;
-    const char *failure = NULL;
-    PyObject *pending_bytes;
-    if (have_last) {
-        last_ns = PyLong_AsLongLong(arg);
-        if (last_ns == -1 && PyErr_Occurred())
-            return NULL;
-    }
-    Py_BEGIN_ALLOW_THREADS
+    long long stamp_ns = 0;
+    Py_ssize_t positions;
     for (;;) {
         rmw_message_info_t info = rmw_get_zero_initialized_message_info();
-        ret = rcl_take_serialized_message(self->subscription, &self->taken, &info, NULL);
+        rcl_ret_t ret = rcl_take_serialized_message(self->subscription, &self->taken, &info,
+                                                    NULL);
         if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED)
-            break;
+            return 0;
         if (ret != RCL_RET_OK) {
-            failed = 1;
-            failure = "rcl_take_serialized_message";
-            break;
+            out->ret = ret;
+            out->failure = "rcl_take_serialized_message";
+            return -1;
         }
         if (!self->have_order
             || !fits(self, self->taken.buffer, (Py_ssize_t)self->taken.buffer_length,
-                     last_ns, have_last, &stamp_ns, &positions)) {
-            pending = 1;
-            break;
+                     out->last_ns, out->have_last, &stamp_ns, &positions)) {
+            out->pending = 1;
+            return 1;
         }
         fill(self, self->taken.buffer, positions);
         {
-            rmw_serialized_message_t out = rmw_get_zero_initialized_serialized_message();
-            out.buffer = self->template;
-            out.buffer_length = (size_t)self->template_len;
-            out.buffer_capacity = (size_t)self->template_len;
-            out.allocator = rcutils_get_default_allocator();
-            ret = rcl_publish_serialized_message(self->publisher, &out, NULL);
+            rmw_serialized_message_t msg = rmw_get_zero_initialized_serialized_message();
+            msg.buffer = self->template;
+            msg.buffer_length = (size_t)self->template_len;
+            msg.buffer_capacity = (size_t)self->template_len;
+            msg.allocator = rcutils_get_default_allocator();
+            ret = rcl_publish_serialized_message(self->publisher, &msg, NULL);
         }
         if (ret != RCL_RET_OK) {
-            failed = 1;
-            failure = "rcl_publish_serialized_message";
-            break;
+            out->ret = ret;
+            out->failure = "rcl_publish_serialized_message";
+            return -1;
         }
-        published++;
-        last_ns = stamp_ns;
-        have_last = 1;
+        out->published++;
+        out->last_ns = stamp_ns;
+        out->have_last = 1;
     }
-    Py_END_ALLOW_THREADS
-    if (failed) {
+}
+
+static int parse_last(PyObject *arg, Outcome *out)
+{
+    memset(out, 0, sizeof *out);
+    out->have_last = arg != Py_None;
+    if (out->have_last) {
+        out->last_ns = PyLong_AsLongLong(arg);
+        if (out->last_ns == -1 && PyErr_Occurred())
+            return -1;
+    }
+    return 0;
+}
+
+/* (published, last_ns, pending), or (status, published, last_ns, pending) for run. */
+static PyObject *outcome(Relay *self, const Outcome *out, int with_status)
+{
+    PyObject *pending, *last;
+    if (out->failure) {
         PyErr_Format(PyExc_RuntimeError, "%s failed (%d): %s (%zd published before)",
-                     failure, (int)ret, rcl_get_error_string().str, published);
+                     out->failure, (int)out->ret, rcl_get_error_string().str,
+                     out->published);
         rcl_reset_error();
         return NULL;
     }
-    if (pending)
-        pending_bytes = PyBytes_FromStringAndSize((const char *)self->taken.buffer,
-                                                  (Py_ssize_t)self->taken.buffer_length);
+    if (out->pending)
+        pending = PyBytes_FromStringAndSize((const char *)self->taken.buffer,
+                                            (Py_ssize_t)self->taken.buffer_length);
     else
-        pending_bytes = Py_NewRef(Py_None);
-    if (!pending_bytes)
+        pending = Py_NewRef(Py_None);
+    if (!pending)
         return NULL;
-    if (have_last)
-        return Py_BuildValue("nLN", published, last_ns, pending_bytes);
-    return Py_BuildValue("nON", published, Py_None, pending_bytes);
+    last = out->have_last ? PyLong_FromLongLong(out->last_ns) : Py_NewRef(Py_None);
+    if (!last) {
+        Py_DECREF(pending);
+        return NULL;
+    }
+    if (with_status)
+        return Py_BuildValue("inNN", out->status, out->published, last, pending);
+    return Py_BuildValue("nNN", out->published, last, pending);
+}
+
+static PyObject *relay_drain(Relay *self, PyObject *arg)
+{
+    Outcome out;
+    if (parse_last(arg, &out) < 0)
+        return NULL;
+    Py_BEGIN_ALLOW_THREADS
+    drain_waiting(self, &out);
+    Py_END_ALLOW_THREADS
+    return outcome(self, &out, 0);
+}
+
+static long long monotonic_ns(void)
+{
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    return (long long)now.tv_sec * 1000000000LL + now.tv_nsec;
+}
+
+/* One rcl_wait on the subscription (if with_subscription) and the guard: 1 when the
+ * guard was triggered, 0 otherwise (*ready: the subscription has data); -1 on error. */
+static int wait_once(Relay *self, rcl_wait_set_t *wait_set,
+                     const rcl_guard_condition_t *guard, int with_subscription,
+                     long long timeout_ns, int *ready, Outcome *out)
+{
+    rcl_ret_t ret = rcl_wait_set_clear(wait_set);
+    if (ret == RCL_RET_OK && with_subscription)
+        ret = rcl_wait_set_add_subscription(wait_set, self->subscription, NULL);
+    if (ret == RCL_RET_OK)
+        ret = rcl_wait_set_add_guard_condition(wait_set, guard, NULL);
+    if (ret != RCL_RET_OK) {
+        out->ret = ret;
+        out->failure = "rcl_wait_set_add";
+        return -1;
+    }
+    ret = rcl_wait(wait_set, timeout_ns);
+    *ready = 0;
+    if (ret == RCL_RET_TIMEOUT)
+        return 0;
+    if (ret != RCL_RET_OK) {
+        out->ret = ret;
+        out->failure = "rcl_wait";
+        return -1;
+    }
+    if (wait_set->size_of_guard_conditions > 0 && wait_set->guard_conditions[0])
+        return 1;
+    *ready = with_subscription && wait_set->size_of_subscriptions > 0
+        && wait_set->subscriptions[0] != NULL;
+    return 0;
+}
+
+static PyObject *relay_run(Relay *self, PyObject *args)
+{
+    unsigned long long wait_set_address, guard_address;
+    PyObject *last;
+    long long min_period_ns, timeout_ns;
+    Outcome out;
+    rcl_wait_set_t *wait_set;
+    const rcl_guard_condition_t *guard;
+    if (!PyArg_ParseTuple(args, "KKOLL", &wait_set_address, &guard_address, &last,
+                          &min_period_ns, &timeout_ns))
+        return NULL;
+    if (!wait_set_address || !guard_address) {
+        PyErr_SetString(PyExc_ValueError, "wait_set and guard must not be null");
+        return NULL;
+    }
+    if (parse_last(last, &out) < 0)
+        return NULL;
+    wait_set = (rcl_wait_set_t *)(uintptr_t)wait_set_address;
+    guard = (const rcl_guard_condition_t *)(uintptr_t)guard_address;
+    Py_BEGIN_ALLOW_THREADS
+    for (;;) {
+        int ready, woken_by_guard;
+        long long woken, remaining;
+        size_t readers = 0;
+        woken_by_guard = wait_once(self, wait_set, guard, 1, timeout_ns, &ready, &out);
+        if (woken_by_guard < 0)
+            break;
+        if (woken_by_guard) {
+            out.status = RUN_GUARD;
+            break;
+        }
+        if (!ready) {
+            out.status = RUN_TIMEOUT;
+            break;
+        }
+        woken = monotonic_ns();
+        if (rcl_publisher_get_subscription_count(self->publisher, &readers) != RCL_RET_OK) {
+            out.ret = RCL_RET_ERROR;
+            out.failure = "rcl_publisher_get_subscription_count";
+            break;
+        }
+        if (readers == 0) {
+            out.status = RUN_NO_READER;
+            break;
+        }
+        if (drain_waiting(self, &out) != 0) {
+            out.status = RUN_PENDING;
+            break;
+        }
+        remaining = min_period_ns - (monotonic_ns() - woken);
+        if (remaining > 0) {
+            woken_by_guard = wait_once(self, wait_set, guard, 0, remaining, &ready, &out);
+            if (woken_by_guard < 0)
+                break;
+            if (woken_by_guard) {
+                out.status = RUN_GUARD;
+                break;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    return outcome(self, &out, 1);
 }
 
 static PyMethodDef relay_methods[] = {
@@ -331,6 +485,9 @@ static PyMethodDef relay_methods[] = {
      "set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets)"},
     {"drain", (PyCFunction)relay_drain, METH_O,
      "drain(last_ns) -> (published, last_ns, pending bytes or None)"},
+    {"run", (PyCFunction)relay_run, METH_VARARGS,
+     "run(wait_set, guard, last_ns, min_period_ns, timeout_ns) -> "
+     "(status, published, last_ns, pending bytes or None)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -359,7 +516,11 @@ PyMODINIT_FUNC PyInit__tf_relay(void)
     m = PyModule_Create(&module);
     if (!m)
         return NULL;
-    if (PyModule_AddObjectRef(m, "Relay", (PyObject *)&RelayType) < 0) {
+    if (PyModule_AddObjectRef(m, "Relay", (PyObject *)&RelayType) < 0
+        || PyModule_AddIntConstant(m, "RUN_PENDING", RUN_PENDING) < 0
+        || PyModule_AddIntConstant(m, "RUN_GUARD", RUN_GUARD) < 0
+        || PyModule_AddIntConstant(m, "RUN_NO_READER", RUN_NO_READER) < 0
+        || PyModule_AddIntConstant(m, "RUN_TIMEOUT", RUN_TIMEOUT) < 0) {
         Py_DECREF(m);
         return NULL;
     }

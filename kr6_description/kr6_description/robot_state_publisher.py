@@ -27,10 +27,10 @@ upstream's meaning, but default 1000 -- the upstream maximum -- so that every 25
 joint state is published; upstream defaults to 20), ``ignore_timestamp``; QoS overrides
 of ``/joint_states`` as upstream (``qos_overrides./joint_states.subscription.*``).
 ``/joint_states`` is taken as CDR bytes by a thread of its own and ``/tf`` written as
-CDR bytes (:mod:`kr6_description.robot_state`); in that thread a C relay on rcl
-(:class:`kr6_description.ros.tf_relay.TfRelay`) takes, computes and publishes every joint
-state that needs no decision of Python (the name order published last, due, finite) and
-hands the others to the Python core. kr6's own parameter ``batch_period`` bounds that
+CDR bytes (:mod:`kr6_description.robot_state`); that thread's loop is a C relay on rcl
+(:class:`kr6_description.ros.tf_relay.TfRelayThread`): it waits, takes, computes and
+publishes every joint state that needs no decision of Python (the name order published
+last, due, finite) and hands the others to the Python core. kr6's own parameter ``batch_period`` bounds that
 thread's wake-ups (what a node pays most for at 250 Hz): joint states that arrive within
 one period are published together, each as its own /tf.
 
@@ -45,8 +45,6 @@ for good, this node is in the graph as a subscriber of ``/joint_states`` only wh
 """
 
 from __future__ import annotations
-
-from functools import partial
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -63,8 +61,7 @@ from kr6_description.robot_state import MAX_PUBLISH_FREQUENCY, RobotStateCore
 from kr6_description.ros import names, qos
 from kr6_description.ros.frames import declare_frame_prefix
 from kr6_description.ros.node_main import run_node
-from kr6_description.ros.subscription_thread import RawSubscriptionThread
-from kr6_description.ros.tf_relay import TfRelay
+from kr6_description.ros.tf_relay import TfRelayThread
 from kr6_description.urdf import robot_urdf
 
 
@@ -126,8 +123,7 @@ class RobotStatePublisher(Node):
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0,
                                                      step=0.0)])
         self._joint_states_topic = self.resolve_topic_name(names.JOINT_STATES)
-        self._joint_states: RawSubscriptionThread | None = None
-        self._relay: TfRelay | None = None
+        self._joint_states: TfRelayThread | None = None
         self._relayed = 0               # by the relays closed so far
         self._subscribed = 0
         self._malformed = 0             # of the subscriptions closed so far
@@ -153,28 +149,18 @@ class RobotStatePublisher(Node):
         """Subscribe to /joint_states while /tf has a reader, not otherwise (executor)."""
         wanted = self._tf_pub.get_subscription_count() > 0
         if wanted and self._joint_states is None:
-            self._joint_states = RawSubscriptionThread(
-                self, JointState, names.JOINT_STATES, self._on_joint_state,
+            self._joint_states = TfRelayThread(
+                self, self.core, self._tf_pub, names.JOINT_STATES, self._on_joint_state,
                 qos.STATE_CONSUMER, name="joint-states",
                 qos_overriding_options=QoSOverridingOptions.with_default_policies(),
                 min_period_s=self._batch_period)
-            self._relay = TfRelay(self.core, self._joint_states.subscription, self._tf_pub)
-            self._joint_states.take = partial(self._take, self._joint_states, self._relay)
             self._joint_states.start()
             self._subscribed += 1
         elif not wanted and self._joint_states is not None:
             self._joint_states.close()
             self._malformed += self._joint_states.errors
-            self._relayed += self._relay.published
-            self._joint_states = self._relay = None
-
-    def _take(self, thread: RawSubscriptionThread, relay: TfRelay) -> bytes | None:
-        """The subscription thread's take: the relay publishes what it can and returns
-        the first joint state for :meth:`_on_joint_state`; with no /tf reader every
-        message goes there (and is not computed)."""
-        if self._tf_pub.get_subscription_count() == 0:
-            return thread.take_message()
-        return relay.drain()
+            self._relayed += self._joint_states.relay.published
+            self._joint_states = None
 
     def _on_joint_state(self, data: bytes) -> None:
         if self._tf_pub.get_subscription_count() == 0:
@@ -196,7 +182,7 @@ class RobotStatePublisher(Node):
         if self._joint_states is not None:
             self._joint_states.stop()
             errors += self._joint_states.errors
-            relayed += self._relay.published
+            relayed += self._joint_states.relay.published
         counts = self.core.counts
         self.get_logger().info(
             f"{counts.published} {names.TF} messages ({relayed} by the C relay); not "

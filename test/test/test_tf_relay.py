@@ -8,6 +8,8 @@ import time
 from struct import error as struct_error
 
 import numpy as np
+import pytest
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
@@ -17,6 +19,7 @@ from kr6_description.robot_state import RobotStateCore, joint_state_names, name_
 from kr6_description.ros import qos
 from kr6_description.ros.service_thread import NotForTheExecutor
 from kr6_description.ros.tf_relay import TfRelay
+from kr6_description._tf_relay import RUN_GUARD, RUN_NO_READER, RUN_PENDING, RUN_TIMEOUT
 from kr6_description.urdf import generate_urdf
 
 SEED = 23
@@ -25,6 +28,7 @@ RECEIVE_TIMEOUT_S = 20.0
 STEADY = 200                    # states of one name order that the relay publishes
 TOOL = "milling_spindle"
 IN, OUT = "relay_test/joint_states", "relay_test/tf"
+WAIT_NS = 50_000_000            # one wait of run (ns)
 
 
 def _state(names, q, stamp_ns: int, frame_id: str = "") -> bytes:
@@ -81,19 +85,32 @@ def _stream(rng) -> list[bytes]:
     return out
 
 
-def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros):
+def _endpoints(ros, read_tf: bool = True):
+    """(the relay's input subscription, a writer to it, its /tf publisher, what a reader
+    of that /tf received), all matched."""
     node = ros.node
-    urdf = generate_urdf(default_model(), TOOL)
     inbox = node.create_subscription(JointState, IN, lambda _m: None, qos.STATE_CONSUMER,
                                      raw=True, callback_group=NotForTheExecutor())
     writer = node.create_publisher(JointState, IN, qos.STATE_CONSUMER)
     tf_pub = node.create_publisher(TFMessage, OUT, qos.TF)
     received: list[bytes] = []
-    node.create_subscription(TFMessage, OUT, received.append, qos.TF, raw=True)
+    if read_tf:
+        node.create_subscription(TFMessage, OUT, received.append, qos.TF, raw=True)
     assert ros.spin_until(lambda: writer.get_subscription_count() == 1 and
-                          tf_pub.get_subscription_count() == 1, RECEIVE_TIMEOUT_S)
+                          tf_pub.get_subscription_count() == int(read_tf), RECEIVE_TIMEOUT_S)
+    return inbox, writer, tf_pub, received
+
+
+@pytest.mark.parametrize("loop", ["drain", "run"])
+def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros, loop):
+    """Every case in one stream, through ``drain`` (the caller waits) or ``run`` (the
+    relay waits too, as robot_state_publisher's thread)."""
+    urdf = generate_urdf(default_model(), TOOL)
+    inbox, writer, tf_pub, received = _endpoints(ros)
     core, twin = RobotStateCore(urdf, "p/"), RobotStateCore(urdf, "p/")
     relay = TfRelay(core, inbox, tf_pub)
+    wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, ros.node.context.handle)
+    guard = ros.node.create_guard_condition(lambda: None, NotForTheExecutor())
     stream = _stream(np.random.default_rng(SEED))
     expected = []
     for data in stream:
@@ -110,7 +127,11 @@ def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros):
     while relay.published + by_python + failed < len(stream):
         assert time.monotonic() < deadline, (relay.published, by_python, failed)
         with inbox.handle:
-            pending = relay.drain()
+            if loop == "drain":
+                pending = relay.drain()
+            else:
+                status, pending = relay.run(wait_set, guard.handle, 0, WAIT_NS)
+                assert status in (RUN_PENDING, RUN_TIMEOUT), status
         if pending is None:
             ros.spin_for(0.005)
             continue
@@ -131,3 +152,25 @@ def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros):
     assert core.counts.throttled == core.counts.unstamped == 1
     assert core.counts.restarted == 2          # the unstamped state and the one back in time
 
+
+
+def test_run_returns_for_the_guard_a_timeout_and_no_tf_reader(ros):
+    urdf = generate_urdf(default_model(), TOOL)
+    inbox, writer, tf_pub, _received = _endpoints(ros, read_tf=False)
+    core = RobotStateCore(urdf)
+    relay = TfRelay(core, inbox, tf_pub)
+    wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, ros.node.context.handle)
+    guard = ros.node.create_guard_condition(lambda: None, NotForTheExecutor())
+    with inbox.handle:
+        started = time.monotonic()
+        assert relay.run(wait_set, guard.handle, 0, WAIT_NS) == (RUN_TIMEOUT, None)
+        assert time.monotonic() - started >= 0.9 * WAIT_NS * 1e-9
+        guard.trigger()
+        assert relay.run(wait_set, guard.handle, 0, 10 * WAIT_NS) == (RUN_GUARD, None)
+        writer.publish(_state(default_model().joint_names, np.zeros(6), 10**9))
+        deadline = time.monotonic() + RECEIVE_TIMEOUT_S
+        while (status := relay.run(wait_set, guard.handle, 0, WAIT_NS)[0]) == RUN_TIMEOUT:
+            assert time.monotonic() < deadline
+        assert status == RUN_NO_READER          # the state is left for the node to count
+        with pytest.raises(ValueError, match="null"):
+            relay._relay.run(0, guard.handle.pointer, None, 0, WAIT_NS)

@@ -6,9 +6,9 @@ callback per message tops out near 5,000 msgs/s. :class:`RawSubscriptionThread` 
 the subscription out of the executor (:class:`NotForTheExecutor`) and waits on just it
 and a wake-up guard condition; when woken it takes every waiting message as CDR bytes
 (``raw=True``, no deserialisation) and hands each to the callback, in order. The node's
-other entities stay with the executor spinning in the main thread. What takes a message
-can be replaced (:attr:`RawSubscriptionThread.take`: robot_state_publisher's C relay
-publishes most messages itself and hands the thread only the others).
+other entities stay with the executor spinning in the main thread. Its loop can be
+replaced (:meth:`RawSubscriptionThread._loop`: robot_state_publisher's C relay waits,
+takes and publishes most messages itself and hands the thread only the others).
 """
 
 from __future__ import annotations
@@ -45,9 +45,6 @@ class RawSubscriptionThread(WaitThread):
             msg_type, topic, _never_called, qos_profile, callback_group=self._group, raw=True,
             qos_overriding_options=qos_overriding_options)
         self.errors = 0
-        #: () -> the next message's bytes, None when none is waiting; called by the
-        #: thread only, while it holds the subscription's handle. Default: rclpy's take.
-        self.take: Callable[[], bytes | None] = self.take_message
 
     def take_message(self) -> bytes | None:
         """The next waiting message as CDR bytes (rclpy), or None."""
@@ -69,39 +66,48 @@ class RawSubscriptionThread(WaitThread):
 
     def _run(self) -> None:
         context = self._node.context
-        handle, take = self.subscription.handle, self.take
-        timeout_ns = int(WAIT_SLICE_S * 1e9)
-        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
-        period, stopped, callback = self._min_period_s, self._stopped, self._handle
         try:
-            with handle, self._wake.handle, context.handle:
-                while self._running and context.ok():
-                    wait_set.clear_entities()
-                    wait_set.add_subscription(handle)
-                    wait_set.add_guard_condition(self._wake.handle)
-                    wait_set.wait(timeout_ns)
-                    if not wait_set.is_ready("subscription", 0):
-                        continue
-                    woken = time.monotonic()
-                    while self._running:
-                        try:
-                            data = take()
-                        except InvalidHandle:
-                            raise
-                        except Exception as exc:    # noqa: BLE001 -- e.g. an rcl error
-                            self._failed(f"take failed: {exc!r}")
-                            break
-                        if data is None:
-                            break
-                        callback(data)
-                    if period > 0.0:
-                        stopped.wait(period - (time.monotonic() - woken))
+            with self.subscription.handle, self._wake.handle, context.handle:
+                self._loop(context)
         except InvalidHandle:            # the node is being destroyed
             return
         except Exception as exc:         # noqa: BLE001 -- e.g. the context shut down mid-wait
             if self._running and context.ok():
                 self._node.get_logger().error(f"{self.subscription.topic_name}: "
                                               f"wait failed: {exc!r}")
+
+    def _loop(self, context: Any) -> None:
+        """While running: wait for messages (or the wake-up guard), hand every waiting
+        one to the callback, then wait out the minimum period from the wake-up."""
+        handle, wake = self.subscription.handle, self._wake.handle
+        timeout_ns = int(WAIT_SLICE_S * 1e9)
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+        period, stopped = self._min_period_s, self._stopped
+        while self._running and context.ok():
+            wait_set.clear_entities()
+            wait_set.add_subscription(handle)
+            wait_set.add_guard_condition(wake)
+            wait_set.wait(timeout_ns)
+            if not wait_set.is_ready("subscription", 0):
+                continue
+            woken = time.monotonic()
+            self._take_all()
+            if period > 0.0:
+                stopped.wait(period - (time.monotonic() - woken))
+
+    def _take_all(self) -> None:
+        """Every waiting message to the callback, in order."""
+        while self._running:
+            try:
+                data = self.take_message()
+            except InvalidHandle:
+                raise
+            except Exception as exc:    # noqa: BLE001 -- e.g. an rcl error
+                self._failed(f"take failed: {exc!r}")
+                return
+            if data is None:
+                return
+            self._handle(data)
 
     def _handle(self, data: bytes) -> None:
         try:
