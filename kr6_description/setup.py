@@ -43,9 +43,9 @@ setup(
         ("share/" + package_name + "/params", glob("kr6_description/params/*.yaml")),
         *_tree("moveit_config/kr6_2_moveit_config"),
     ],
-    # robot_state_publisher's /joint_states -> /tf relay in C, on rcl: _tf_relay.c says why.
+    # robot_state_publisher's /joint_states -> /tf relay in C, on rcl: _rcl_io.c says why.
     ext_modules=[Extension(
-        "kr6_description._tf_relay", ["kr6_description/_tf_relay.c"],
+        "kr6_description._rcl_io", ["kr6_description/_rcl_io.c"],
         include_dirs=[str(_ros_prefix() / "include" / h) for h in RCL_HEADERS],
         library_dirs=[str(_ros_prefix() / "lib")],
         runtime_library_dirs=[str(_ros_prefix() / "lib")],

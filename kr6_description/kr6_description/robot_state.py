@@ -26,7 +26,7 @@ transform (translation, quaternion x, y, z, w) are packed in. Each transform is
 message in four numpy operations.
 
 robot_state_publisher's thread runs the messages that need no decision of Python in C
-(:mod:`kr6_description._tf_relay`: take, the same arithmetic, publish, on rcl): those of
+(:mod:`kr6_description._rcl_io`: take, the same arithmetic, publish, on rcl): those of
 the name order published last (:meth:`RobotStateCore.native_order`), due, finite; it
 hands every other message to :meth:`RobotStateCore.tf_from_joint_state` and the core
 accounts for what it published (:meth:`RobotStateCore.native_published`).
@@ -320,7 +320,7 @@ class _NameOrder:
     key: bytes = b""
 
     def native_args(self) -> tuple:
-        """The arguments of :meth:`kr6_description._tf_relay.Relay.set_order`."""
+        """The arguments of :meth:`kr6_description._rcl_io.Relay.set_order`."""
         return (self.n_names, self.key, name_block_mask(self.key),
                 np.array(self.index, dtype=np.int64), self.coeffs, bytes(self.template),
                 np.array(self.stamp_offsets, dtype=np.int64),

@@ -18,7 +18,7 @@ from kr6_description import default_model
 from kr6_description.dh import dh_chain
 from kr6_description.poses import (pose_from_position_quaternion, quaternion_from_rotation,
                                    rotation_from_rpy)
-from kr6_description._tf_relay import Relay
+from kr6_description._rcl_io import Relay
 from kr6_description.robot_state import (RobotStateCore, RobotStateError, joint_state_names,
                                          joint_state_positions, name_block_mask, urdf_joints,
                                          urdf_root_link)

@@ -843,9 +843,9 @@ class SimRobot(Node):
         program: the executor's wait 30 % of sim_robot's GIL time, its callbacks' work
         14 %; ``./kr6 bench motion``).
         """
-        for data, _info in take_waiting(self._trajectory_sub):
+        for data in take_waiting(self._trajectory_sub):
             self._on_trajectory(data)
-        for data, _info in take_waiting(self._effort_sub):
+        for data in take_waiting(self._effort_sub):
             self._on_effort(deserialize_message(data, Float64MultiArray))
 
     def _run_realtime(self) -> None:

@@ -345,13 +345,13 @@ class MotionServer(Node):
         if not taken:
             return
         if self._sim_time:
-            newest = deserialize_message(taken[-1][0], JointState).header.stamp
+            newest = deserialize_message(taken[-1], JointState).header.stamp
             self._newest_stamp = max(self._newest_stamp, time_to_seconds(newest))
-        self._latest = (self._now(), taken[-1][0])
+        self._latest = (self._now(), taken[-1])
         if into is None and self._active is not None:
             into = self._active.deviation
         if into is not None:
-            into.add([data for data, _info in taken])
+            into.add(taken)
 
     def _state_is_recent(self) -> bool:
         self._subscribe_states()

@@ -1,6 +1,7 @@
-"""robot_state_publisher's C relay (``kr6_description._tf_relay``) over rcl, against the
-Python core: the same /tf bytes, in the same order, the same counts, whichever of the two
-publishes a message (entities of the test's own node, on its private domain)."""
+"""kr6's rcl calls in C (``kr6_description._rcl_io``) on entities of the test's own node, on
+its private domain: robot_state_publisher's relay against the Python core (the same /tf
+bytes, in the same order, the same counts, whichever of the two publishes a message),
+and ``take_all``."""
 
 from __future__ import annotations
 
@@ -17,9 +18,10 @@ from tf2_msgs.msg import TFMessage
 from kr6_description import default_model
 from kr6_description.robot_state import RobotStateCore, joint_state_names, name_block_mask
 from kr6_description.ros import qos
-from kr6_description.ros.service_thread import NotForTheExecutor
+from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros.tf_relay import TfRelay
-from kr6_description._tf_relay import RUN_GUARD, RUN_NO_READER, RUN_PENDING, RUN_TIMEOUT
+from kr6_description._rcl_io import (RUN_GUARD, RUN_NO_READER, RUN_PENDING, RUN_TIMEOUT,
+                                     take_all)
 from kr6_description.urdf import generate_urdf
 
 SEED = 23
@@ -174,3 +176,22 @@ def test_run_returns_for_the_guard_a_timeout_and_no_tf_reader(ros):
         assert status == RUN_NO_READER          # the state is left for the node to count
         with pytest.raises(ValueError, match="null"):
             relay._relay.run(0, guard.handle.pointer, None, 0, WAIT_NS)
+
+
+def test_take_all_takes_every_waiting_message_as_published_oldest_first(ros):
+    inbox, writer, _tf_pub, _received = _endpoints(ros, read_tf=False)
+    names = default_model().joint_names
+    sent = [_state(names, np.full(6, 0.1 * k), 10**9 + k * MS) for k in range(5)]
+    for data in sent:
+        writer.publish(data)
+    taken: list[bytes] = []
+    deadline = time.monotonic() + RECEIVE_TIMEOUT_S
+    while len(taken) < len(sent):
+        assert time.monotonic() < deadline, len(taken)
+        got = take_waiting(inbox, limit=2)
+        assert len(got) <= 2
+        taken += got
+        ros.spin_for(0.005)
+    assert taken == sent and take_waiting(inbox) == []
+    with pytest.raises(ValueError, match="null"):
+        take_all(0, 1)

@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.service import Service
 
+from kr6_description._rcl_io import take_all
 from kr6_description.ros import qos
 
 #: Longest single wait (s): how late the thread notices a shutdown without its guard.
@@ -55,21 +56,17 @@ class NotForTheExecutor(CallbackGroup):
         pass
 
 
-def take_waiting(subscription: Any, limit: int = 100_000) -> list[tuple[bytes, dict]]:
+def take_waiting(subscription: Any, limit: int = 100_000) -> list[bytes]:
     """Every message waiting in a raw subscription of a :class:`NotForTheExecutor` group.
 
-    (CDR bytes, message info) each, oldest first, at most ``limit``; the owner polls when
-    it needs the data instead of the executor waking for every message.
+    CDR bytes each, oldest first, at most ``limit``; the owner polls when it needs the
+    data instead of the executor waking for every message. Taken in C
+    (:func:`kr6_description._rcl_io.take_all`: rclpy's take of two empty topics was a
+    quarter of sim_robot's idle physics thread).
     """
-    taken = []
     handle = subscription.handle
     with handle:
-        while len(taken) < limit:
-            item = handle.take_message(subscription.msg_type, True)
-            if item is None:
-                break
-            taken.append(item)
-    return taken
+        return take_all(handle.pointer, limit)
 
 
 class WaitThread:

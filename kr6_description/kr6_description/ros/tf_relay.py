@@ -1,5 +1,5 @@
 """robot_state_publisher's /joint_states -> /tf in C for every message that needs no
-decision of Python (:mod:`kr6_description._tf_relay`), in step with the Python core."""
+decision of Python (:mod:`kr6_description._rcl_io`), in step with the Python core."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from rclpy.qos import QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
-from kr6_description._tf_relay import RUN_NO_READER, RUN_PENDING, Relay
+from kr6_description._rcl_io import RUN_NO_READER, RUN_PENDING, Relay
 from kr6_description.robot_state import RobotStateCore
 from kr6_description.ros.service_thread import WAIT_SLICE_S
 from kr6_description.ros.subscription_thread import RawSubscriptionThread

@@ -1,4 +1,13 @@
-/* robot_state_publisher's /joint_states -> /tf relay in C, on rcl.
+/* kr6's calls of rcl in C, on the entities of rclpy nodes (given by their addresses,
+ * ``handle.pointer``; the caller keeps each handle alive, ``with handle:``, while a call
+ * uses it): robot_state_publisher's /joint_states -> /tf relay, and take_all.
+ *
+ * take_all(subscription, limit) -> list of bytes: every message waiting in a
+ * subscription (at most limit), as CDR bytes, oldest first (rcl_take_serialized_message;
+ * each take returns at once, so the GIL stays held). The node threads that poll
+ * their topics at each wake-up (sim_robot's commands, motion_server's joint states) spent
+ * a quarter of sim_robot's idle physics thread in rclpy's take of two empty topics
+ * (py-spy, ./kr6 bench motion).
  *
  * Relay(subscription, publisher, interval_ns, ignore_timestamp): subscription and
  * publisher are the addresses of rclpy's rcl_subscription_t and rcl_publisher_t
@@ -480,6 +489,62 @@ static PyObject *relay_run(Relay *self, PyObject *args)
     return outcome(self, &out, 1);
 }
 
+static PyObject *take_all(PyObject *module, PyObject *args)
+{
+    unsigned long long address;
+    Py_ssize_t limit;
+    PyObject *taken;
+    const rcl_subscription_t *subscription;
+    rcutils_allocator_t allocator = rcutils_get_default_allocator();
+    rmw_serialized_message_t msg = rmw_get_zero_initialized_serialized_message();
+    (void)module;
+    if (!PyArg_ParseTuple(args, "Kn", &address, &limit))
+        return NULL;
+    if (!address) {
+        PyErr_SetString(PyExc_ValueError, "subscription must not be null");
+        return NULL;
+    }
+    subscription = (const rcl_subscription_t *)(uintptr_t)address;
+    if (!(taken = PyList_New(0)))
+        return NULL;
+    if (rmw_serialized_message_init(&msg, TAKE_CAPACITY, &allocator) != RMW_RET_OK) {
+        rcutils_reset_error();
+        Py_DECREF(taken);
+        return PyErr_NoMemory();
+    }
+    while (PyList_GET_SIZE(taken) < limit) {
+        rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+        rcl_ret_t ret = rcl_take_serialized_message(subscription, &msg, &info, NULL);
+        PyObject *data;
+        if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED)
+            break;
+        if (ret != RCL_RET_OK) {
+            PyErr_Format(PyExc_RuntimeError, "rcl_take_serialized_message failed (%d): %s",
+                         (int)ret, rcl_get_error_string().str);
+            rcl_reset_error();
+            Py_CLEAR(taken);
+            break;
+        }
+        data = PyBytes_FromStringAndSize((const char *)msg.buffer,
+                                         (Py_ssize_t)msg.buffer_length);
+        if (!data || PyList_Append(taken, data) < 0) {
+            Py_XDECREF(data);
+            Py_CLEAR(taken);
+            break;
+        }
+        Py_DECREF(data);
+    }
+    if (rmw_serialized_message_fini(&msg) != RMW_RET_OK)
+        rcutils_reset_error();
+    return taken;
+}
+
+static PyMethodDef module_methods[] = {
+    {"take_all", take_all, METH_VARARGS,
+     "take_all(subscription, limit) -> every waiting message as CDR bytes, oldest first"},
+    {NULL, NULL, 0, NULL},
+};
+
 static PyMethodDef relay_methods[] = {
     {"set_order", (PyCFunction)relay_set_order, METH_VARARGS,
      "set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets)"},
@@ -493,7 +558,7 @@ static PyMethodDef relay_methods[] = {
 
 static PyTypeObject RelayType = {
     PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "kr6_description._tf_relay.Relay",
+    .tp_name = "kr6_description._rcl_io.Relay",
     .tp_basicsize = sizeof(Relay),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "/joint_states -> /tf relay on rcl (see the module's source)",
@@ -504,11 +569,11 @@ static PyTypeObject RelayType = {
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_tf_relay",
-    "robot_state_publisher's /joint_states -> /tf relay in C, on rcl", -1, NULL,
+    PyModuleDef_HEAD_INIT, "_rcl_io",
+    "kr6's calls of rcl in C: robot_state_publisher's relay, take_all", -1, module_methods,
 };
 
-PyMODINIT_FUNC PyInit__tf_relay(void)
+PyMODINIT_FUNC PyInit__rcl_io(void)
 {
     PyObject *m;
     if (PyType_Ready(&RelayType) < 0)
