@@ -424,8 +424,8 @@ class RobotStateCore:
             self._by_names[names_key] = self._new_order(names)
         key = bytes(data[start:end])
         order = self._orders[key] = self._by_names[names_key]
-        if order is not None and not order.key:
-            order.key = key
+        if order is not None and not order.key and data[1] & 1:
+            order.key = key             # the relay's (little endian only)
         return order, end
 
     def _new_order(self, names: Sequence[str]) -> _NameOrder | None:
@@ -483,8 +483,11 @@ class RobotStateCore:
     def native_order(self) -> tuple[_NameOrder | None, int | None]:
         """(the name order published last, its stamp in ns): what the C relay may
         publish by itself (its next message must be at least one interval newer); (None,
-        None) before the first /tf or after time went backwards."""
-        return self._uniform if self._uniform is not None else (None, None)
+        None) before the first /tf, after time went backwards, or when that order has
+        been seen only big endian."""
+        if self._uniform is None or not self._uniform[0].key:
+            return None, None
+        return self._uniform
 
     def native_published(self, order: _NameOrder, published: int, last_ns: int) -> None:
         """Account for ``published`` messages of ``order`` that the C relay published,

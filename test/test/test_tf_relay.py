@@ -5,6 +5,7 @@ and ``take_all``."""
 
 from __future__ import annotations
 
+import struct
 import time
 from struct import error as struct_error
 
@@ -38,6 +39,26 @@ def _state(names, q, stamp_ns: int, frame_id: str = "") -> bytes:
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
     msg.header.frame_id = frame_id
     return serialize_message(msg)
+
+
+def _big_endian_state(names, q, stamp_ns: int) -> bytes:
+    """A JointState in big-endian CDR (no velocities, efforts), written by hand."""
+    body = bytearray()
+
+    def pad(size: int) -> None:
+        body.extend(bytes(-len(body) % size))
+
+    body += struct.pack(">iI", *divmod(stamp_ns, 10**9)) + struct.pack(">I", 1) + b"\x00"
+    pad(4)
+    body += struct.pack(">I", len(names))
+    for name in names:
+        pad(4)
+        body += struct.pack(">I", len(name) + 1) + name.encode() + b"\x00"
+    pad(4)
+    body += struct.pack(">I", len(q))
+    pad(8)
+    body += struct.pack(f">{len(q)}d", *q) + struct.pack(">II", 0, 0)
+    return b"\x00\x00\x00\x00" + bytes(body)
 
 
 def _repadded(data: bytes) -> bytes:
@@ -83,6 +104,12 @@ def _stream(rng) -> list[bytes]:
     out.append(b"\x00\x01\x00\x00" + b"\xff" * 20)              # malformed
     out.append(_state([*names, "gripper"], [*q(), 0.01], t + 8 * MS))  # a joint more
     t += 8 * MS
+    steady(10)
+    t += 4 * MS
+    out.append(_big_endian_state(names, q(), t))                # big endian
+    steady(10)
+    t += 4 * MS
+    out.append(_big_endian_state(names[:2], q()[:2], t))        # an order seen only so
     steady(STEADY)
     return out
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -95,8 +96,10 @@ class TfRelayThread(RawSubscriptionThread):
                 try:
                     status, pending = self.relay.run(wait_set, self._wake.handle, period_ns,
                                                      timeout_ns)
-                except RuntimeError as exc:          # an rcl error: logged, retried
-                    self._failed(f"relay failed: {exc}")
+                except InvalidHandle:
+                    raise
+                except Exception as exc:    # noqa: BLE001 -- e.g. an rcl error: logged, retried
+                    self._failed(f"relay failed: {exc!r}")
                     self._stopped.wait(WAIT_SLICE_S)
                     continue
                 if status == RUN_PENDING:
