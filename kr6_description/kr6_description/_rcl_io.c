@@ -17,32 +17,29 @@
  * set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets):
  * the JointState name order that robot_state_publisher's core published last
  * (RobotStateCore.native_order): key the CDR bytes of its name sequence of n_names
- * names, compared where mask is 0xff (not the padding: robot_state.name_block_mask), pick the index in the message of each movable
- * joint it names (URDF order), coeffs (n, 7, 4) float64 with a transform's 7 doubles
+ * names, compared where mask is 0xff (not the padding: robot_state.name_block_mask),
+ * pick the index in the message of each movable joint it names (URDF order), coeffs (n, 7, 4) float64 with a transform's 7 doubles
  * [p; quat_xyzw] = C0 + C1 q + C2 sin(q/2) + C3 cos(q/2), the CDR TFMessage template
  * and the byte offsets of each transform's stamp and doubles.
- *
- * drain(last_ns) -> (published, last_ns, pending): takes /joint_states messages as
- * serialized bytes (rcl_take_serialized_message) until none is waiting; each one of the
- * order above whose stamp is due (at least interval_ns past last_ns, or any stamp with
- * ignore_timestamp), little endian, with as many positions as names and finite
- * positions of the movable joints, is turned into its /tf and published
- * (rcl_publish_serialized_message). The first message that needs anything else (another
- * name order, a throttled, unstamped or backwards stamp, non-finite positions, big
- * endian, malformed) ends the drain and is returned as ``pending`` bytes, for the Python
- * core (RobotStateCore.tf_from_joint_state) to decide; None when nothing is waiting.
- * last_ns None: the core has no such order (none published yet, or time went
- * backwards): the next message goes to Python. The GIL is released while draining.
  *
  * run(wait_set, guard, last_ns, min_period_ns, timeout_ns) -> (status, published,
  * last_ns, pending): the subscription thread's loop in C. Waits (rcl_wait on rclpy's
  * wait set of one subscription and one guard condition, both given by address) for
- * joint states or the guard, drains as above, then waits out min_period_ns from the
- * wake-up (on the guard alone) before waiting again; returns only for Python: RUN_PENDING
- * (a message for the core, in pending), RUN_GUARD (the guard was triggered: the thread
- * is asked to stop), RUN_NO_READER (joint states are waiting but /tf has no reader: the
- * node counts them, not computed) or RUN_TIMEOUT (timeout_ns without either: the thread
- * checks its context). published and last_ns as for drain.
+ * joint states or the guard; then takes them as serialized bytes
+ * (rcl_take_serialized_message) until none is waiting: each one of the order above
+ * whose stamp is due (at least interval_ns past last_ns, or any stamp with
+ * ignore_timestamp), little endian, with as many positions as names and finite
+ * positions of the movable joints, is turned into its /tf and published
+ * (rcl_publish_serialized_message); then waits out min_period_ns from the wake-up (on
+ * the guard alone) before waiting again. It returns only for Python: RUN_PENDING (the
+ * first message that needs anything else -- another name order, a throttled, unstamped
+ * or backwards stamp, non-finite positions, big endian, malformed -- in pending, for
+ * RobotStateCore.tf_from_joint_state to decide), RUN_GUARD (the thread is asked to
+ * stop), RUN_NO_READER (joint states are waiting but /tf has no reader: the node counts
+ * them, not computed) or RUN_TIMEOUT (timeout_ns without either: the thread checks its
+ * context). published: how many it published, the last stamped last_ns. last_ns None:
+ * the core has no such order (none published yet, or time went backwards): the next
+ * message goes to Python. The GIL is released while it runs.
  *
  * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
  * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
@@ -283,7 +280,7 @@ static void fill(Relay *self, const unsigned char *data, Py_ssize_t positions)
     }
 }
 
-/* What a drain or run did (no Python objects: filled with the GIL released). */
+/* What run did (no Python objects: filled with the GIL released). */
 typedef struct {
     long long last_ns;
     int have_last, pending, status;
@@ -291,6 +288,14 @@ typedef struct {
     rcl_ret_t ret;
     const char *failure;            /* the rcl call that failed, or NULL */
 } Outcome;
+
+/* Record a failed rcl call in out; -1. */
+static int failed(Outcome *out, rcl_ret_t ret, const char *call)
+{
+    out->ret = ret;
+    out->failure = call;
+    return -1;
+}
 
 /* Take and publish until no joint state is waiting (0) or one is pending (1); -1 with
  * out->failure on an rcl error. */
@@ -304,11 +309,8 @@ static int drain_waiting(Relay *self, Outcome *out)
                                                     NULL);
         if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED)
             return 0;
-        if (ret != RCL_RET_OK) {
-            out->ret = ret;
-            out->failure = "rcl_take_serialized_message";
-            return -1;
-        }
+        if (ret != RCL_RET_OK)
+            return failed(out, ret, "rcl_take_serialized_message");
         if (!self->have_order
             || !fits(self, self->taken.buffer, (Py_ssize_t)self->taken.buffer_length,
                      out->last_ns, out->have_last, &stamp_ns, &positions)) {
@@ -324,11 +326,8 @@ static int drain_waiting(Relay *self, Outcome *out)
             msg.allocator = rcutils_get_default_allocator();
             ret = rcl_publish_serialized_message(self->publisher, &msg, NULL);
         }
-        if (ret != RCL_RET_OK) {
-            out->ret = ret;
-            out->failure = "rcl_publish_serialized_message";
-            return -1;
-        }
+        if (ret != RCL_RET_OK)
+            return failed(out, ret, "rcl_publish_serialized_message");
         out->published++;
         out->last_ns = stamp_ns;
         out->have_last = 1;
@@ -347,8 +346,8 @@ static int parse_last(PyObject *arg, Outcome *out)
     return 0;
 }
 
-/* (published, last_ns, pending), or (status, published, last_ns, pending) for run. */
-static PyObject *outcome(Relay *self, const Outcome *out, int with_status)
+/* (status, published, last_ns, pending) of run. */
+static PyObject *outcome(Relay *self, const Outcome *out)
 {
     PyObject *pending, *last;
     if (out->failure) {
@@ -370,20 +369,7 @@ static PyObject *outcome(Relay *self, const Outcome *out, int with_status)
         Py_DECREF(pending);
         return NULL;
     }
-    if (with_status)
-        return Py_BuildValue("inNN", out->status, out->published, last, pending);
-    return Py_BuildValue("nNN", out->published, last, pending);
-}
-
-static PyObject *relay_drain(Relay *self, PyObject *arg)
-{
-    Outcome out;
-    if (parse_last(arg, &out) < 0)
-        return NULL;
-    Py_BEGIN_ALLOW_THREADS
-    drain_waiting(self, &out);
-    Py_END_ALLOW_THREADS
-    return outcome(self, &out, 0);
+    return Py_BuildValue("inNN", out->status, out->published, last, pending);
 }
 
 static long long monotonic_ns(void)
@@ -404,20 +390,14 @@ static int wait_once(Relay *self, rcl_wait_set_t *wait_set,
         ret = rcl_wait_set_add_subscription(wait_set, self->subscription, NULL);
     if (ret == RCL_RET_OK)
         ret = rcl_wait_set_add_guard_condition(wait_set, guard, NULL);
-    if (ret != RCL_RET_OK) {
-        out->ret = ret;
-        out->failure = "rcl_wait_set_add";
-        return -1;
-    }
+    if (ret != RCL_RET_OK)
+        return failed(out, ret, "rcl_wait_set_add");
     ret = rcl_wait(wait_set, timeout_ns);
     *ready = 0;
     if (ret == RCL_RET_TIMEOUT)
         return 0;
-    if (ret != RCL_RET_OK) {
-        out->ret = ret;
-        out->failure = "rcl_wait";
-        return -1;
-    }
+    if (ret != RCL_RET_OK)
+        return failed(out, ret, "rcl_wait");
     if (wait_set->size_of_guard_conditions > 0 && wait_set->guard_conditions[0])
         return 1;
     *ready = with_subscription && wait_set->size_of_subscriptions > 0
@@ -462,8 +442,7 @@ static PyObject *relay_run(Relay *self, PyObject *args)
         }
         woken = monotonic_ns();
         if (rcl_publisher_get_subscription_count(self->publisher, &readers) != RCL_RET_OK) {
-            out.ret = RCL_RET_ERROR;
-            out.failure = "rcl_publisher_get_subscription_count";
+            failed(&out, RCL_RET_ERROR, "rcl_publisher_get_subscription_count");
             break;
         }
         if (readers == 0) {
@@ -486,7 +465,7 @@ static PyObject *relay_run(Relay *self, PyObject *args)
         }
     }
     Py_END_ALLOW_THREADS
-    return outcome(self, &out, 1);
+    return outcome(self, &out);
 }
 
 static PyObject *take_all(PyObject *module, PyObject *args)
@@ -548,8 +527,6 @@ static PyMethodDef module_methods[] = {
 static PyMethodDef relay_methods[] = {
     {"set_order", (PyCFunction)relay_set_order, METH_VARARGS,
      "set_order(n_names, key, mask, pick, coeffs, template, stamp_offsets, value_offsets)"},
-    {"drain", (PyCFunction)relay_drain, METH_O,
-     "drain(last_ns) -> (published, last_ns, pending bytes or None)"},
     {"run", (PyCFunction)relay_run, METH_VARARGS,
      "run(wait_set, guard, last_ns, min_period_ns, timeout_ns) -> "
      "(status, published, last_ns, pending bytes or None)"},

@@ -130,10 +130,8 @@ def _endpoints(ros, read_tf: bool = True):
     return inbox, writer, tf_pub, received
 
 
-@pytest.mark.parametrize("loop", ["drain", "run"])
-def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros, loop):
-    """Every case in one stream, through ``drain`` (the caller waits) or ``run`` (the
-    relay waits too, as robot_state_publisher's thread)."""
+def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros):
+    """Every case in one stream, through ``run`` as robot_state_publisher's thread."""
     urdf = generate_urdf(default_model(), TOOL)
     inbox, writer, tf_pub, received = _endpoints(ros)
     core, twin = RobotStateCore(urdf, "p/"), RobotStateCore(urdf, "p/")
@@ -156,11 +154,8 @@ def test_the_relay_publishes_what_the_python_core_would_bit_for_bit(ros, loop):
     while relay.published + by_python + failed < len(stream):
         assert time.monotonic() < deadline, (relay.published, by_python, failed)
         with inbox.handle:
-            if loop == "drain":
-                pending = relay.drain()
-            else:
-                status, pending = relay.run(wait_set, guard.handle, 0, WAIT_NS)
-                assert status in (RUN_PENDING, RUN_TIMEOUT), status
+            status, pending = relay.run(wait_set, guard.handle, 0, WAIT_NS)
+            assert status in (RUN_PENDING, RUN_TIMEOUT), status
         if pending is None:
             ros.spin_for(0.005)
             continue

@@ -23,12 +23,11 @@ class TfRelay:
     publisher (rclpy entities of one node), with ``core`` deciding every message the
     relay cannot publish by itself.
 
-    :meth:`drain` publishes the /tf of each waiting joint state of the name order that
-    ``core`` published last, due and finite, and returns the first other message (for
-    ``core.tf_from_joint_state``, whose result the caller publishes), or None once none
-    is waiting; :meth:`run` also waits, in C. Call them from the one thread that takes
-    the subscription, while that thread holds the subscription's handle (``with
-    subscription.handle:``).
+    :meth:`run` waits, then publishes the /tf of each waiting joint state of the name
+    order that ``core`` published last, due and finite, and returns with the first other
+    message (for ``core.tf_from_joint_state``, whose result the caller publishes). Call
+    it from the one thread that takes the subscription, while that thread holds the
+    subscription's handle (``with subscription.handle:``).
     """
 
     def __init__(self, core: RobotStateCore, subscription: Any, publisher: Any) -> None:
@@ -39,14 +38,6 @@ class TfRelay:
         self._order: Any = None
         #: /tf messages the relay published
         self.published = 0
-
-    def drain(self) -> bytes | None:
-        """Publish what the relay can; the first joint state it cannot, or None."""
-        order, last_ns = self._sync()
-        with self._publisher.handle:
-            published, last_ns, pending = self._relay.drain(last_ns)
-        self._account(order, published, last_ns)
-        return pending
 
     def run(self, wait_set: Any, guard: Any, min_period_ns: int,
             timeout_ns: int) -> tuple[int, bytes | None]:
