@@ -7,8 +7,11 @@ joint named, group ``manipulator``, ``avoid_collisions`` on), /kr6/compute_fk an
 /kr6/compute_ik with the same pose and seed, and servers of the moveit_msgs types
 answering a canned copy of the same response (``canned_servers.py``): the DDS + rclpy
 floor of those (large) messages. Targets: p50 within 1.25x of the canned server, p99
-<= 3 ms. Then the two MoveIt handlers in-process, hot and with the caches evicted before
-every call: the second is what "computing adds" on the wire.
+<= 3 ms. kinematics_server takes and answers the MoveIt requests in C
+(kr6_kinematics._moveit_io), below rclpy's conversions, so it may beat that floor.
+Then the Python part of the two MoveIt answers in-process (from the fields the C reads,
+and the whole message path for comparison), hot and with the caches evicted before
+every call.
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ from canned_servers import MOVEIT_FK_SERVICE, MOVEIT_IK_SERVICE, Q, moveit_reque
 from kr6_description.ros import names
 from kr6_description.ros.client import call_service
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
-from kr6_kinematics import Kinematics, moveit_kinematics
+from kr6_kinematics import Kinematics
+from kr6_kinematics.moveit_kinematics import (FKQuery, IKQuery, compute_fk, compute_ik,
+                                              fk_answer, ik_answer)
 from ros_bench import SERVER_TIMEOUT_S, WARMUP_CALLS, Latency, bench_session, verdict
 
 SERVICE_CALLS = 2000
@@ -72,27 +77,32 @@ def main() -> None:
         print(results[first + 2].line(kr6))
         print(f"  p50 ratio to the canned server {ratio:.2f}x (target <= {P50_RATIO_TARGET}) "
               f"{verdict(ratio <= P50_RATIO_TARGET)}; p99 {lat.p99 * 1e3:.3f} ms (target <= "
-              f"3 ms) {verdict(lat.p99 <= P99_TARGET_S)}; computing adds "
-              f"{(lat.p50 - floor.p50) * 1e3:.3f} ms")
+              f"3 ms) {verdict(lat.p99 <= P99_TARGET_S)}; p50 against the canned server "
+              f"{(lat.p50 - floor.p50) * 1e3:+.3f} ms")
     handler_costs()
 
 
 def handler_costs(calls: int = HANDLER_CALLS) -> None:
-    """The MoveIt handlers in-process (the same requests), median of ``calls``: hot, and
+    """The MoveIt answers in-process (the same requests), median of ``calls``: hot, and
     with :data:`EVICT_BYTES` walked before every call, as the DDS threads and the client
-    do between a server's requests (what the handler costs on the wire)."""
+    do between a server's requests. "fields": what kinematics_server runs in Python per
+    request (the answer from the fields the C read); "messages": the same through rclpy
+    messages (moveit_kinematics.compute_fk / compute_ik), what an rclpy server would run."""
     kin = Kinematics()
     fk_req, ik_req = moveit_requests()
+    fk_query, ik_query = FKQuery.of(fk_req), IKQuery.of(ik_req)
     junk = np.ones(EVICT_BYTES // 8)
     handlers = [
-        ("/" + names.MOVEIT_COMPUTE_FK, lambda: moveit_kinematics.answer(
-            moveit_kinematics.compute_fk, kin, fk_req, MoveItGetPositionFK.Response(),
-            Time())),
-        ("/" + names.MOVEIT_COMPUTE_IK, lambda: moveit_kinematics.answer(
-            moveit_kinematics.compute_ik, kin, ik_req, MoveItGetPositionIK.Response(),
-            time.monotonic())),
+        ("/" + names.MOVEIT_COMPUTE_FK + " fields",
+         lambda: fk_answer(kin, fk_query, (0, 0))),
+        ("/" + names.MOVEIT_COMPUTE_FK + " messages",
+         lambda: compute_fk(kin, fk_req, MoveItGetPositionFK.Response(), Time())),
+        ("/" + names.MOVEIT_COMPUTE_IK + " fields",
+         lambda: ik_answer(kin, ik_query, time.monotonic())),
+        ("/" + names.MOVEIT_COMPUTE_IK + " messages",
+         lambda: compute_ik(kin, ik_req, MoveItGetPositionIK.Response(), time.monotonic())),
     ]
-    print(f"== the handlers in-process, median of {calls} calls ==")
+    print(f"== the answers in-process, median of {calls} calls ==")
     for name, handler in handlers:
         times = {False: [], True: []}
         for _ in range(calls):

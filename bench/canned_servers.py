@@ -63,10 +63,10 @@ def moveit_canned_responses() -> tuple[MoveItGetPositionFK.Response,
     """kinematics_server's answers to :func:`moveit_requests`."""
     kin = Kinematics()
     fk_req, ik_req = moveit_requests()
-    fk = moveit_kinematics.answer(moveit_kinematics.compute_fk, kin, fk_req,
-                                  MoveItGetPositionFK.Response(), fk_req.header.stamp)[0]
-    ik = moveit_kinematics.answer(moveit_kinematics.compute_ik, kin, ik_req,
-                                  MoveItGetPositionIK.Response(), time.monotonic())[0]
+    fk = moveit_kinematics.compute_fk(kin, fk_req, MoveItGetPositionFK.Response(),
+                                      fk_req.header.stamp)[0]
+    ik = moveit_kinematics.compute_ik(kin, ik_req, MoveItGetPositionIK.Response(),
+                                      time.monotonic())[0]
     return fk, ik
 
 

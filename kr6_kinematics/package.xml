@@ -9,7 +9,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>kr6_description</exec_depend>
   <exec_depend>kr6_interfaces</exec_depend>
-  <exec_depend>moveit_msgs</exec_depend>
+  <depend>moveit_msgs</depend>
+  <depend>rcl</depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>

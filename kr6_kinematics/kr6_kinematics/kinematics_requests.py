@@ -32,11 +32,10 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
 from kr6_description.model import RobotModel
-from kr6_description.poses import InvalidPoseError
+from kr6_description.poses import InvalidPoseError, position_quaternion_floats
 from kr6_description.ros.conversions import (MessageConversionError, absurd_positions,
-                                             fill_pose, joint_state_from_arrays,
-                                             matrix_from_pose, outside_bounds,
-                                             q_from_joint_state)
+                                             joint_state_from_arrays, matrix_from_floats,
+                                             outside_bounds, q_from_names_positions)
 from kr6_interfaces.msg import ErrorCodes, IKSolution
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
 from kr6_kinematics.ik import IKResult
@@ -68,8 +67,15 @@ def check_frame(frame_id: str, base: str, field: str) -> None:
 def joint_positions(model: RobotModel, msg: JointState, field: str,
                     allow_empty: bool = False) -> np.ndarray:
     """q (6,) rad of a request's joint state; RequestError if malformed or absurd."""
+    return joint_positions_of(model, list(msg.name), list(msg.position), field, allow_empty)
+
+
+def joint_positions_of(model: RobotModel, names: list[str], positions: list[float],
+                       field: str, allow_empty: bool = False) -> np.ndarray:
+    """:func:`joint_positions` of a joint state's ``name`` and ``position`` lists."""
     try:
-        q = q_from_joint_state(msg, model.joint_names, field, allow_empty=allow_empty)
+        q = q_from_names_positions(names, positions, model.joint_names, field,
+                                   allow_empty=allow_empty)
     except MessageConversionError as exc:
         raise RequestError(ErrorCodes.INVALID_ROBOT_STATE, str(exc)) from None
     absurd = absurd_positions(q, model.q_min, model.q_max, f"{field}.position",
@@ -90,27 +96,41 @@ def fk_pose(kin: Kinematics, q: np.ndarray, link: str, frame_prefix: str = "") -
     """Pose of ``link`` in base_link (frame ``frame_prefix`` + base_link) at q;
     RequestError for an unknown link or a non-finite pose (header stamp left to the
     caller)."""
+    pose = PoseStamped()
+    p, o = pose.pose.position, pose.pose.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = fk_pose_floats(kin, q, link)
+    pose.header.frame_id = frame_prefix + kin.model.base_frame
+    return pose
+
+
+def fk_pose_floats(kin: Kinematics, q: np.ndarray, link: str) -> tuple[float, ...]:
+    """(x, y, z, qx, qy, qz, qw) (m; quaternion with w >= 0) of ``link`` in base_link at
+    q; RequestError for an unknown link or a non-finite pose."""
     try:
         X = kin.forward_kinematics(q, link)
     except UnknownLinkError as exc:
         raise RequestError(ErrorCodes.INVALID_LINK_NAME, str(exc)) from None
-    pose = PoseStamped()
     try:
-        fill_pose(pose.pose, X)
+        return position_quaternion_floats(X)
     except InvalidPoseError:
         raise not_finite(f"the pose of {link}") from None
-    pose.header.frame_id = frame_prefix + kin.model.base_frame
-    return pose
 
 
 def target_matrix(kin: Kinematics, target: PoseStamped, field: str,
                   frame_prefix: str = "") -> np.ndarray:
     """X (4, 4) of an IK target in base_link (frame ``frame_prefix`` + base_link);
     RequestError for another frame, a malformed pose or an absurd position."""
-    check_frame(target.header.frame_id, frame_prefix + kin.model.base_frame,
-                f"{field}.header.frame_id")
+    p, o = target.pose.position, target.pose.orientation
+    return target_matrix_of(kin, target.header.frame_id, (p.x, p.y, p.z, o.x, o.y, o.z, o.w),
+                            field, frame_prefix)
+
+
+def target_matrix_of(kin: Kinematics, frame_id: str, pose: tuple[float, ...], field: str,
+                     frame_prefix: str = "") -> np.ndarray:
+    """:func:`target_matrix` of a target's frame_id and (x, y, z, qx, qy, qz, qw)."""
+    check_frame(frame_id, frame_prefix + kin.model.base_frame, f"{field}.header.frame_id")
     try:
-        X = matrix_from_pose(target.pose, QUATERNION_NORM_TOLERANCE, f"{field}.pose")
+        X = matrix_from_floats(pose, QUATERNION_NORM_TOLERANCE, f"{field}.pose")
     except MessageConversionError as exc:
         raise RequestError(ErrorCodes.INVALID_GOAL, str(exc)) from None
     far = outside_bounds(X[:3, 3], -POSITION_MAX, POSITION_MAX, f"{field}.pose.position",

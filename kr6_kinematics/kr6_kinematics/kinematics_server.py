@@ -14,7 +14,10 @@ next to a real move_group.
 
 All four services are answered from a thread of their own
 (:class:`kr6_description.ros.service_thread.ServiceThread`: no executor round per
-request); parameters stay with the executor.
+request); parameters stay with the executor. The MoveIt requests are taken and
+answered in C (:mod:`kr6_kinematics._moveit_io`: rclpy's conversion of those nested
+messages was most of a round trip), the answer computed by
+:mod:`kr6_kinematics.moveit_kinematics` from the fields it reads.
 """
 
 from __future__ import annotations
@@ -32,9 +35,11 @@ from kr6_description.ros.node_main import run_node
 from kr6_description.ros.service_thread import ServiceThread
 from kr6_interfaces.msg import ErrorCodes
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
-from kr6_kinematics import moveit_kinematics
+from kr6_kinematics._moveit_io import serve_fk, serve_ik
 from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.kinematics_requests import RequestError, compute_fk, compute_ik
+from kr6_kinematics.moveit_kinematics import (FKAnswer, FKQuery, IKAnswer, IKQuery, fk_answer,
+                                              ik_answer)
 
 
 class KinematicsServer(Node):
@@ -53,9 +58,9 @@ class KinematicsServer(Node):
         kr6_fk = self._service_thread.create_service(GetPositionFK, names.COMPUTE_FK, self._fk)
         kr6_ik = self._service_thread.create_service(GetPositionIK, names.COMPUTE_IK, self._ik)
         fk = self._service_thread.create_service(MoveItGetPositionFK, names.MOVEIT_COMPUTE_FK,
-                                                 self._moveit_fk)
+                                                 self._moveit_fk, native=serve_fk)
         ik = self._service_thread.create_service(MoveItGetPositionIK, names.MOVEIT_COMPUTE_IK,
-                                                 self._moveit_ik)
+                                                 self._moveit_ik, native=serve_ik)
         self._service_thread.start()
         self.get_logger().info(f"serving {kr6_fk.srv_name}, {kr6_ik.srv_name}, "
                                f"{fk.srv_name} and {ik.srv_name} (tool '{self._kin.tool.name}'; "
@@ -82,20 +87,20 @@ class KinematicsServer(Node):
     def _ik(self, req: GetPositionIK.Request, res: GetPositionIK.Response):
         return self._answer(compute_ik, req, res)
 
-    def _moveit_fk(self, req: MoveItGetPositionFK.Request, res: MoveItGetPositionFK.Response):
-        res, reason = moveit_kinematics.answer(moveit_kinematics.compute_fk, self._kin, req,
-                                               res, self.get_clock().now().to_msg(),
-                                               self._frame_prefix)
-        if reason:
-            self.get_logger().warning(f"compute_fk: error {res.error_code.val}: {reason}")
-        return res
+    def _moveit_fk(self, *fields) -> FKAnswer:
+        """The answer to the fields of a request, as _moveit_io.serve_fk reads them."""
+        answer = fk_answer(self._kin, FKQuery(*fields),
+                           self.get_clock().now().seconds_nanoseconds(), self._frame_prefix)
+        if answer.message:
+            self.get_logger().warning(f"compute_fk: error {answer.val}: {answer.message}")
+        return answer
 
-    def _moveit_ik(self, req: MoveItGetPositionIK.Request, res: MoveItGetPositionIK.Response):
-        res, reason = moveit_kinematics.answer(moveit_kinematics.compute_ik, self._kin, req,
-                                               res, time.monotonic(), self._frame_prefix)
-        if reason:
-            self.get_logger().warning(f"compute_ik: error {res.error_code.val}: {reason}")
-        return res
+    def _moveit_ik(self, *fields) -> IKAnswer:
+        """The answer to the fields of a request, as _moveit_io.serve_ik reads them."""
+        answer = ik_answer(self._kin, IKQuery(*fields), time.monotonic(), self._frame_prefix)
+        if answer.message:
+            self.get_logger().warning(f"compute_ik: error {answer.val}: {answer.message}")
+        return answer
 
     def destroy_node(self) -> None:
         self._service_thread.stop()

@@ -43,7 +43,7 @@ def _fk(kin, q, links=("tool0",), frame="base_link") -> tuple[GetPositionFK.Resp
     req = GetPositionFK.Request(fk_link_names=list(links))
     req.header.frame_id = frame
     req.robot_state.joint_state = _joint_state(q)
-    return mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP)
+    return mk.compute_fk(kin, req, GetPositionFK.Response(), STAMP)
 
 
 def _ik_request(kin, q_target, seed=None, link="", avoid=False) -> GetPositionIK.Request:
@@ -61,7 +61,7 @@ def _ik_request(kin, q_target, seed=None, link="", avoid=False) -> GetPositionIK
 
 
 def _ik(kin, req) -> tuple[GetPositionIK.Response, str]:
-    return mk.answer(mk.compute_ik, kin, req, GetPositionIK.Response(), time.monotonic())
+    return mk.compute_ik(kin, req, GetPositionIK.Response(), time.monotonic())
 
 
 def _solution(res) -> np.ndarray:
@@ -86,7 +86,7 @@ def test_fk_names_in_any_order_and_kr6_order(kin):
     req = GetPositionFK.Request(fk_link_names=["tool0"])
     req.robot_state.joint_state = _joint_state([Q[i] for i in order],
                                                [f"joint_a{i + 1}" for i in order])
-    res, _ = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP)
+    res, _ = mk.compute_fk(kin, req, GetPositionFK.Response(), STAMP)
     assert res.pose_stamped[0].pose == _fk(kin, Q)[0].pose_stamped[0].pose
 
 
@@ -123,7 +123,7 @@ def test_bad_fk_requests(kin, case, code, text):
         req.robot_state.multi_dof_joint_state.joint_names = ["world_joint"]
     elif case == "absurd":
         req.robot_state.joint_state.position[0] = 1e308
-    res, reason = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP)
+    res, reason = mk.compute_fk(kin, req, GetPositionFK.Response(), STAMP)
     assert res.error_code.val == code
     assert text in reason and res.error_code.message == reason
     if case == "unknown link":  # as MoveIt: the known links are still answered
@@ -311,15 +311,14 @@ def test_avoid_collisions_returns_a_free_solution_where_the_best_collides(kin):
 def test_the_timeout_bounds_the_collision_checks(kin):
     req = _ik_request(kin, Q_FOLDED, seed=Q_FOLDED, avoid=True)
     req.ik_request.timeout = Duration(sec=0, nanosec=1)
-    res = mk.answer(mk.compute_ik, kin, req, GetPositionIK.Response(),
-                    time.monotonic() - 1.0)[0]
+    res = mk.compute_ik(kin, req, GetPositionIK.Response(), time.monotonic() - 1.0)[0]
     assert res.error_code.val == MoveItErrorCodes.NO_IK_SOLUTION
     assert "timeout" in res.error_code.message
     req.ik_request.timeout = Duration(sec=5)
     assert _ik(kin, req)[0].error_code.val == MoveItErrorCodes.SUCCESS
     req.ik_request.timeout = Duration(sec=0)   # no timeout
-    assert mk.answer(mk.compute_ik, kin, req, GetPositionIK.Response(),
-                     time.monotonic() - 100.0)[0].error_code.val == MoveItErrorCodes.SUCCESS
+    assert mk.compute_ik(kin, req, GetPositionIK.Response(),
+                         time.monotonic() - 100.0)[0].error_code.val == MoveItErrorCodes.SUCCESS
 
 
 def test_a_frame_prefix_names_the_base_of_fk_and_ik(kin):
@@ -328,17 +327,15 @@ def test_a_frame_prefix_names_the_base_of_fk_and_ik(kin):
     req = GetPositionFK.Request(fk_link_names=["tool0"])
     req.header.frame_id = "robot1/base_link"
     req.robot_state.joint_state = _joint_state(Q)
-    res, reason = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP,
-                            "robot1/")
+    res, reason = mk.compute_fk(kin, req, GetPositionFK.Response(), STAMP, "robot1/")
     assert reason == "" and res.pose_stamped[0].header.frame_id == "robot1/base_link"
     req.header.frame_id = "base_link"
-    res, reason = mk.answer(mk.compute_fk, kin, req, GetPositionFK.Response(), STAMP,
-                            "robot1/")
+    res, reason = mk.compute_fk(kin, req, GetPositionFK.Response(), STAMP, "robot1/")
     assert res.error_code.val == MoveItErrorCodes.FRAME_TRANSFORM_FAILURE, reason
     ik = _ik_request(kin, Q, Q)
     ik.ik_request.pose_stamped.header.frame_id = "robot1/base_link"
-    res, reason = mk.answer(mk.compute_ik, kin, ik, GetPositionIK.Response(), time.monotonic(),
-                            "robot1/")
+    res, reason = mk.compute_ik(kin, ik, GetPositionIK.Response(), time.monotonic(),
+                                "robot1/")
     assert res.error_code.val == MoveItErrorCodes.SUCCESS, reason
     assert res.solution.joint_state.header.frame_id == "robot1/base_link"
     res, reason = _ik(kin, ik)

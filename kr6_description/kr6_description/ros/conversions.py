@@ -119,8 +119,14 @@ def q_from_joint_state(msg: JointState, joint_names: Sequence[str],
     ``joint_names`` order). Unknown, missing or repeated names, a wrong number of
     positions and NaN/inf are errors. ``allow_empty``: no positions at all gives zeros.
     """
-    positions = list(msg.position)
-    names = list(msg.name)
+    return q_from_names_positions(list(msg.name), list(msg.position), joint_names, field,
+                                  allow_empty)
+
+
+def q_from_names_positions(names: list[str], positions: list[float],
+                           joint_names: Sequence[str], field: str = "robot_state",
+                           allow_empty: bool = False) -> np.ndarray:
+    """:func:`q_from_joint_state` of a joint state's ``name`` and ``position`` lists."""
     if len(positions) == len(joint_names) and names == list(joint_names):
         total = sum(positions)
         if total - total == 0.0:        # all finite (else the checks below say which)
@@ -188,7 +194,7 @@ def wrench_to_array(msg: Wrench, field: str = "tool_wrench") -> np.ndarray:
 
 def time_to_seconds(stamp: Time) -> float:
     """builtin_interfaces/Time as float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    return sec_nanosec_to_seconds(stamp.sec, stamp.nanosec)
 
 
 def _sec_nanosec(seconds: float) -> tuple[int, int]:
@@ -208,7 +214,12 @@ def seconds_to_time(seconds: float) -> Time:
 
 def duration_to_seconds(duration: Duration) -> float:
     """builtin_interfaces/Duration as float seconds (may be negative)."""
-    return duration.sec + duration.nanosec * 1e-9
+    return sec_nanosec_to_seconds(duration.sec, duration.nanosec)
+
+
+def sec_nanosec_to_seconds(sec: int, nanosec: int) -> float:
+    """Float seconds of a Time's or Duration's ``sec`` and ``nanosec``."""
+    return sec + nanosec * 1e-9
 
 
 def seconds_to_duration(seconds: float) -> Duration:
@@ -558,8 +569,15 @@ def matrix_from_pose(msg: Pose, norm_tolerance: float = UNIT_QUATERNION_TOLERANC
     error.
     """
     p, o = msg.position, msg.orientation
+    return matrix_from_floats((p.x, p.y, p.z, o.x, o.y, o.z, o.w), norm_tolerance, field)
+
+
+def matrix_from_floats(values: Sequence[float],
+                       norm_tolerance: float = UNIT_QUATERNION_TOLERANCE,
+                       field: str = "pose") -> np.ndarray:
+    """:func:`matrix_from_pose` of a pose's (x, y, z, qx, qy, qz, qw)."""
     try:
-        return pose_from_floats(p.x, p.y, p.z, o.x, o.y, o.z, o.w, norm_tolerance)
+        return pose_from_floats(*values, norm_tolerance)
     except InvalidQuaternionError as exc:
         raise MessageConversionError(f"{field}.orientation", str(exc)) from None
     except InvalidPoseError:

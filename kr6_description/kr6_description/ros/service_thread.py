@@ -7,6 +7,10 @@ of the executor (their callback group never lets the executor run them) and serv
 them itself: one wait set of just those services and a wake-up guard condition, then
 take request -> callback -> send response, nothing else, until the queue is empty
 (at most :data:`BATCH` requests of one service per wake, so none starves the others).
+A service may instead be taken and answered by a native function (``native(address of
+its rcl_service_t, callback) -> bool``, False when no request was waiting; e.g.
+:func:`kr6_kinematics._moveit_io.serve_ik`), which converts the request and the
+response itself and calls the callback with whatever it defines.
 Services get :data:`kr6_description.ros.qos.SERVICES` by default: a request queue deep
 enough for a burst of 1,000 requests in flight from one client. The node's other entities
 (parameter services, timers, subscriptions) stay with the executor, which keeps
@@ -40,6 +44,8 @@ WAIT_SLICE_S = 0.5
 JOIN_TIMEOUT_S = 2.0
 #: Most requests of one service taken per wake before the others get their turn.
 BATCH = 64
+#: A native take-and-answer: (address of the rcl_service_t, callback) -> took a request.
+Native = Callable[[int, Callable[..., Any]], bool]
 
 
 class NotForTheExecutor(CallbackGroup):
@@ -112,18 +118,20 @@ class ServiceThread(WaitThread):
 
     def __init__(self, node: Node, name: str = "services") -> None:
         super().__init__(node, name)
-        self._services: list[tuple[Service, Callable[[Any, Any], Any]]] = []
+        self._services: list[tuple[Service, Callable[..., Any], Native | None]] = []
 
     def create_service(self, srv_type: Any, srv_name: str,
-                       callback: Callable[[Any, Any], Any],
-                       qos_profile: QoSProfile = qos.SERVICES) -> Service:
-        """Like ``Node.create_service``; served by this thread once started."""
+                       callback: Callable[..., Any],
+                       qos_profile: QoSProfile = qos.SERVICES,
+                       native: Native | None = None) -> Service:
+        """Like ``Node.create_service``; served by this thread once started (by
+        ``native(address, callback)`` if given, see the module's docstring)."""
         if self._running:
             raise RuntimeError("create every service before start()")
         service = self._node.create_service(srv_type, srv_name, callback,
                                             qos_profile=qos_profile,
                                             callback_group=self._group)
-        self._services.append((service, callback))
+        self._services.append((service, callback, native))
         return service
 
     # -- the loop ------------------------------------------------------------------------
@@ -135,12 +143,12 @@ class ServiceThread(WaitThread):
         while self._running and context.ok():
             try:
                 with ExitStack() as held:
-                    for service, _ in self._services:
+                    for service, _, _ in self._services:
                         held.enter_context(service.handle)
                     held.enter_context(self._wake.handle)
                     held.enter_context(context.handle)
                     wait_set.clear_entities()
-                    for service, _ in self._services:
+                    for service, _, _ in self._services:
                         wait_set.add_service(service.handle)
                     wait_set.add_guard_condition(self._wake.handle)
                     wait_set.wait(timeout_ns)
@@ -151,13 +159,29 @@ class ServiceThread(WaitThread):
                 if self._running and context.ok():
                     self._node.get_logger().error(f"service thread: wait failed: {exc!r}")
                 return
-            for service, callback in self._services:
+            for service, callback, native in self._services:
                 if service.handle.pointer in ready:
+                    serve = self._serve if native is None else self._serve_natively
                     for _ in range(BATCH):
-                        if not self._serve(service, callback):
+                        if not serve(service, callback, native):
                             break
 
-    def _serve(self, service: Service, callback: Callable[[Any, Any], Any]) -> bool:
+    def _serve_natively(self, service: Service, callback: Callable[..., Any],
+                        native: Native) -> bool:
+        """Take and answer one request by ``native``; False when there was none to take
+        or it failed (logged; a request it took is answered all the same, and any other
+        waiting keeps the service ready for the next wait)."""
+        try:
+            with service.handle:
+                return native(service.handle.pointer, callback)
+        except InvalidHandle:
+            return False
+        except Exception as exc:        # noqa: BLE001 -- a request must never kill the thread
+            self._node.get_logger().error(f"{service.srv_name}: {exc!r}")
+            return False
+
+    def _serve(self, service: Service, callback: Callable[[Any, Any], Any],
+               _native: None = None) -> bool:
         """Take and answer one request; False when there was none to take."""
         try:
             with service.handle:
