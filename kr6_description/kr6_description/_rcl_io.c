@@ -1,6 +1,6 @@
 /* kr6's calls of rcl in C, on the entities of rclpy nodes (given by their addresses,
  * ``handle.pointer``; the caller keeps each handle alive, ``with handle:``, while a call
- * uses it): robot_state_publisher's /joint_states -> /tf relay, and take_all.
+ * uses it): robot_state_publisher's /joint_states -> /tf relay, take_all and paced_run.
  *
  * take_all(subscription, limit) -> list of bytes: every message waiting in a
  * subscription (at most limit), as CDR bytes, oldest first (rcl_take_serialized_message;
@@ -41,6 +41,18 @@
  * the core has no such order (none published yet, or time went backwards): the next
  * message goes to Python. The GIL is released while it runs.
  *
+ * paced_run(wait_set, subscriptions, publisher, buffer, tick, wall0, step0, step_wall, k,
+ * per_wake) -> (status, k): a paced loop in C (sim_robot's physics thread while the robot
+ * holds). Wake-up n is due at wall0 + (k + n per_wake - step0) step_wall (CLOCK_MONOTONIC
+ * s, as Python's time.monotonic); until then it waits (rcl_wait on rclpy's wait set of the
+ * subscriptions, addresses; the GIL released); at the due time it calls tick(lag), lag
+ * the seconds it is late, with the GIL: tick returns True once it has written the
+ * message to send into buffer (a bytearray only this thread writes), which goes out
+ * (rcl_publish_serialized_message) while k advances by per_wake; False to end the loop
+ * before that wake-up (RUN_TICK). A message waiting in a subscription ends it before the
+ * wake-up too (RUN_DATA: for Python to take). Returns the status and the k reached; an
+ * exception of tick is raised, an rcl error RuntimeError.
+ *
  * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
  * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
  *
@@ -66,7 +78,8 @@
 #define BODY 4
 #define TAKE_CAPACITY 1024
 
-enum { RUN_PENDING = 0, RUN_GUARD = 1, RUN_NO_READER = 2, RUN_TIMEOUT = 3 };
+enum { RUN_PENDING = 0, RUN_GUARD = 1, RUN_NO_READER = 2, RUN_TIMEOUT = 3, RUN_DATA = 4,
+       RUN_TICK = 5 };
 
 typedef struct {
     PyObject_HEAD
@@ -518,9 +531,130 @@ static PyObject *take_all(PyObject *module, PyObject *args)
     return taken;
 }
 
+#define PACED_MAX_SUBSCRIPTIONS 8
+
+/* paced_run: see the module comment. */
+static PyObject *paced_run(PyObject *module, PyObject *args)
+{
+    unsigned long long wait_set_address, publisher_address;
+    PyObject *subscriptions, *buffer, *tick, *fast = NULL;
+    double wall0, step_wall;
+    long long step0, k, per_wake;
+    const rcl_subscription_t *subs[PACED_MAX_SUBSCRIPTIONS];
+    Py_ssize_t n_subs;
+    rcl_wait_set_t *wait_set;
+    const rcl_publisher_t *publisher;
+    int status = -1;
+    const char *failure = NULL;
+    rcl_ret_t ret = RCL_RET_OK;
+    (void)module;
+    if (!PyArg_ParseTuple(args, "KOKOOdLdLL", &wait_set_address, &subscriptions,
+                          &publisher_address, &buffer, &tick, &wall0, &step0, &step_wall, &k,
+                          &per_wake))
+        return NULL;
+    if (!wait_set_address || !publisher_address || !PyByteArray_Check(buffer)
+        || !PyCallable_Check(tick) || per_wake < 1 || !(step_wall > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "paced_run: null wait set or publisher, buffer not a "
+                        "bytearray, tick not callable, per_wake < 1 or step_wall <= 0");
+        return NULL;
+    }
+    if (!(fast = PySequence_Fast(subscriptions, "subscriptions")))
+        return NULL;
+    n_subs = PySequence_Fast_GET_SIZE(fast);
+    if (n_subs < 1 || n_subs > PACED_MAX_SUBSCRIPTIONS) {
+        Py_DECREF(fast);
+        PyErr_SetString(PyExc_ValueError, "paced_run: 1 to 8 subscriptions (rcl_wait needs "
+                        "an entity)");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n_subs; ++i) {
+        unsigned long long address = PyLong_AsUnsignedLongLong(PySequence_Fast_GET_ITEM(fast, i));
+        if (PyErr_Occurred() || !address) {
+            Py_DECREF(fast);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, "paced_run: null subscription");
+            return NULL;
+        }
+        subs[i] = (const rcl_subscription_t *)(uintptr_t)address;
+    }
+    Py_DECREF(fast);
+    wait_set = (rcl_wait_set_t *)(uintptr_t)wait_set_address;
+    publisher = (const rcl_publisher_t *)(uintptr_t)publisher_address;
+    Py_BEGIN_ALLOW_THREADS
+    for (;;) {
+        double due = wall0 + (double)(k + per_wake - step0) * step_wall;
+        long long now_ns = monotonic_ns();
+        double lag = (double)now_ns / 1e9 - due;
+        PyObject *result;
+        int go;
+        if (lag < 0.0) {
+            long long timeout_ns = (long long)(-lag * 1e9) + 1;
+            ret = rcl_wait_set_clear(wait_set);
+            for (Py_ssize_t i = 0; ret == RCL_RET_OK && i < n_subs; ++i)
+                ret = rcl_wait_set_add_subscription(wait_set, subs[i], NULL);
+            if (ret != RCL_RET_OK) {
+                failure = "rcl_wait_set_add_subscription";
+                break;
+            }
+            ret = rcl_wait(wait_set, timeout_ns);
+            if (ret == RCL_RET_TIMEOUT)
+                continue;               /* due now (or woken early: wait again) */
+            if (ret != RCL_RET_OK) {
+                failure = "rcl_wait";
+                break;
+            }
+            for (size_t i = 0; i < wait_set->size_of_subscriptions; ++i)
+                if (wait_set->subscriptions[i])
+                    status = RUN_DATA;
+            if (status == RUN_DATA)
+                break;
+            continue;
+        }
+        Py_BLOCK_THREADS
+        result = PyObject_CallFunction(tick, "d", lag);
+        go = result ? PyObject_IsTrue(result) : -1;
+        Py_XDECREF(result);
+        if (go < 0) {
+            Py_UNBLOCK_THREADS
+            break;                      /* the tick's exception */
+        }
+        if (!go) {
+            Py_UNBLOCK_THREADS
+            status = RUN_TICK;
+            break;
+        }
+        {
+            rmw_serialized_message_t msg = rmw_get_zero_initialized_serialized_message();
+            msg.buffer = (uint8_t *)PyByteArray_AS_STRING(buffer);
+            msg.buffer_length = msg.buffer_capacity = (size_t)PyByteArray_GET_SIZE(buffer);
+            msg.allocator = rcutils_get_default_allocator();
+            Py_UNBLOCK_THREADS          /* only this thread writes the buffer */
+            k += per_wake;
+            ret = rcl_publish_serialized_message(publisher, &msg, NULL);
+        }
+        if (ret != RCL_RET_OK) {
+            failure = "rcl_publish_serialized_message";
+            break;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    if (failure) {
+        PyErr_Format(PyExc_RuntimeError, "paced_run: %s failed (%d): %s", failure, (int)ret,
+                     rcl_get_error_string().str);
+        rcl_reset_error();
+        return NULL;
+    }
+    if (status < 0)
+        return NULL;
+    return Py_BuildValue("(iL)", status, k);
+}
+
 static PyMethodDef module_methods[] = {
     {"take_all", take_all, METH_VARARGS,
      "take_all(subscription, limit) -> every waiting message as CDR bytes, oldest first"},
+    {"paced_run", paced_run, METH_VARARGS,
+     "paced_run(wait_set, subscriptions, publisher, buffer, tick, wall0, step0, step_wall, k, "
+     "per_wake) -> (status, k)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -562,7 +696,9 @@ PyMODINIT_FUNC PyInit__rcl_io(void)
         || PyModule_AddIntConstant(m, "RUN_PENDING", RUN_PENDING) < 0
         || PyModule_AddIntConstant(m, "RUN_GUARD", RUN_GUARD) < 0
         || PyModule_AddIntConstant(m, "RUN_NO_READER", RUN_NO_READER) < 0
-        || PyModule_AddIntConstant(m, "RUN_TIMEOUT", RUN_TIMEOUT) < 0) {
+        || PyModule_AddIntConstant(m, "RUN_TIMEOUT", RUN_TIMEOUT) < 0
+        || PyModule_AddIntConstant(m, "RUN_DATA", RUN_DATA) < 0
+        || PyModule_AddIntConstant(m, "RUN_TICK", RUN_TICK) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -70,7 +70,8 @@ of Python), without re-validating the node's own arrays (commands are validated 
 they arrive); /joint_states leave as CDR bytes that one kernel call fills in a template
 (``pack_state``). In ``realtime`` the loop wakes every ``wake_period`` (4 ms: one publish period,
 4 steps at 1 kHz) and runs the steps since (``bench/bench_motion.py`` prints the idle
-CPU). In ``fast`` mode messages leave in bursts of
+CPU); while the robot holds, the wait, the check for commands and the publish are a loop
+in C (``_rcl_io.paced_run``), Python only the steps of each wake-up. In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
 """
 
@@ -111,6 +112,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from kr6_description.model import default_model
 from kr6_description.ros.node_main import node_sleep, run_node, steady_clock
+from kr6_description._rcl_io import RUN_DATA, paced_run
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros import names, qos
 from kr6_description.ros.conversions import (MessageConversionError, TrajectoryFields,
@@ -162,6 +164,21 @@ class Timing:
     stalls: int = 0
     worst_lag: float = 0.0
     lags: list[float] = field(default_factory=list)
+
+    def record(self, lag: float) -> bool:
+        """Account one wake-up ``lag`` s late (<= 0: on time); True if it starts a stall."""
+        stall = False
+        if lag >= 0:
+            self.worst_lag = max(self.worst_lag, lag)
+            if lag > OVERRUN_S:
+                self.overruns += 1
+            if lag > STALL_S and (not self.lags or self.lags[-1] <= STALL_S):
+                self.stalls += 1
+                stall = True
+        self.lags.append(max(lag, 0.0))
+        if len(self.lags) > 100_000:
+            del self.lags[:50_000]
+        return stall
 
 
 @dataclass(frozen=True)
@@ -750,8 +767,9 @@ class SimRobot(Node):
         self.get_logger().error(f"{exc}; holding", throttle_duration_sec=1.0)
         self._enter_hold(self._physics.q)
 
-    def _state_cdr(self) -> tuple[bytes, float]:
-        """(the current /joint_states as CDR bytes, its stamp in ROS seconds) (lock held).
+    def _pack_state(self) -> float:
+        """Write the current /joint_states into the node's CDR template ``_js_cdr``; its
+        stamp in ROS seconds (lock held).
 
         One call of the kernel fills the node's JointState template (names fixed; stamp,
         positions, velocities, efforts written in place: ``pack_state``).
@@ -759,17 +777,24 @@ class SimRobot(Node):
         seconds = self._ros_t0 + self._physics.t
         pack_state(self._js_cdr, self._js_offsets, seconds, self._state,
                    self._physics.effort_view)
+        return seconds
+
+    def _state_cdr(self) -> tuple[bytes, float]:
+        """(the current /joint_states as CDR bytes, its stamp in ROS seconds) (lock held)."""
+        seconds = self._pack_state()
         return bytes(self._js_cdr), seconds
 
     def _publish_state(self) -> None:
-        """/joint_states (and /clock) now, as CDR bytes (lock held).
-
-        Every ``state_every``-th time also the controller state, if anybody listens (from
-        this thread: a timer of the executor would cost more than the message).
-        """
-        data, seconds = self._state_cdr()
+        """/joint_states (and /clock) now, as CDR bytes (lock held)."""
+        seconds = self._pack_state()
         if self._controllers.active(cm.JSB_NAME):
-            self._js_pub.publish(data)
+            self._js_pub.publish(bytes(self._js_cdr))
+        self._published_state(seconds)
+
+    def _published_state(self, seconds: float) -> None:
+        """After a /joint_states of stamp ``seconds`` (ROS s): /clock, and every
+        ``state_every``-th time the controller state, if anybody listens (from this
+        thread: a timer of the executor would cost more than the message) (lock held)."""
         self._tick_clock(seconds)
         self._published += 1
         if self._published % self._state_every == 0 and \
@@ -855,36 +880,89 @@ class SimRobot(Node):
         the simulation never runs ahead of real time; each publish period's
         /joint_states leaves right after its steps, with its own stamp. After a host
         stall the missed steps run back to back (never skipped) and the stall is counted.
+        While the robot holds, the loop runs in C (:meth:`_hold_natively`); any other
+        wake-up is :meth:`_realtime_wake`.
         """
-        timing = self._timing
+        self._k = 0
+        python_next = False
+        wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.context.handle)
+        with wait_set:
+            while self._running:
+                if not python_next and self._holds():
+                    python_next = self._hold_natively(wait_set)
+                else:
+                    self._realtime_wake()
+                    python_next = False
+
+    def _realtime_wake(self) -> None:
+        """One wake-up of the realtime loop: wait until it is due, take the commands,
+        run its steps and publish each publish period's /joint_states."""
         every = self._publish_every
-        per_wake = every * self._publishes_per_wake
-        k = 0
-        while self._running:
-            target = self._pacing.due(k + per_wake)
-            lag = time.monotonic() - target
-            if lag < 0:
-                time.sleep(-lag)
-            else:
-                timing.worst_lag = max(timing.worst_lag, lag)
-                if lag > OVERRUN_S:
-                    timing.overruns += 1
-                if lag > STALL_S and (not timing.lags or timing.lags[-1] <= STALL_S):
-                    timing.stalls += 1
-                    self.get_logger().warning(
-                        f"host stall: {lag * 1e3:.1f} ms behind, catching up "
-                        f"(stall {timing.stalls})", throttle_duration_sec=5.0)
-            timing.lags.append(max(lag, 0.0))
-            if len(timing.lags) > 100_000:
-                del timing.lags[:50_000]
-            self._take_commands()
-            for _ in range(self._publishes_per_wake):
-                with self._lock:
-                    self._physics_steps(every)
-                    k += every
-                    self._publish_state()
-            if lag > OVERRUN_S:
-                time.sleep(0)
+        target = self._pacing.due(self._k + every * self._publishes_per_wake)
+        lag = time.monotonic() - target
+        if lag < 0:
+            time.sleep(-lag)
+        self._record_lag(lag)
+        self._take_commands()
+        for _ in range(self._publishes_per_wake):
+            with self._lock:
+                self._physics_steps(every)
+                self._k += every
+                self._publish_state()
+        if lag > OVERRUN_S:
+            time.sleep(0)
+
+    def _record_lag(self, lag: float) -> None:
+        if self._timing.record(lag):
+            self.get_logger().warning(
+                f"host stall: {lag * 1e3:.1f} ms behind, catching up "
+                f"(stall {self._timing.stalls})", throttle_duration_sec=5.0)
+
+    def _holds(self) -> bool:
+        """True while the robot holds still and each wake-up is one plain /joint_states:
+        what :meth:`_hold_natively` runs (no trajectory, no torque command, no /clock,
+        the joint_state_broadcaster active, one publish period per wake-up)."""
+        return (self._mode == "position" and not self._controller.active
+                and self._clock_pub is None and self._publishes_per_wake == 1
+                and self._controllers.active(cm.JSB_NAME))
+
+    def _hold_natively(self, wait_set) -> bool:
+        """The realtime loop while the robot holds, in C (``_rcl_io.paced_run``: the wait
+        until each wake-up, the check for commands and the publish, GIL released), with
+        :meth:`_hold_tick` for each wake-up's steps. Returns at the first command (True:
+        the next wake-up is Python's, which takes it) or when the tick declines (False).
+
+        Why: with a reader of /tf, the Python wake-up (sleep, two takes of the command
+        topics, steps, publish through rclpy) was most of sim_robot's idle CPU
+        (``./kr6 bench motion``, idle with the client reading /tf).
+        """
+        pacing = self._pacing
+        subscriptions = (self._trajectory_sub.handle, self._effort_sub.handle)
+        try:
+            with subscriptions[0], subscriptions[1], self._js_pub.handle:
+                status, self._k = paced_run(
+                    wait_set.pointer, [h.pointer for h in subscriptions],
+                    self._js_pub.handle.pointer, self._js_cdr,
+                    functools.partial(self._hold_tick, pacing), pacing.wall0, pacing.step0,
+                    pacing.step_wall, self._k, self._publish_every)
+        except RuntimeError:            # an rcl error: rclpy shut the context down?
+            if self.context.ok():
+                raise
+            self._running = False       # the node is going away: the loop ends quietly
+            return False
+        return status == RUN_DATA
+
+    def _hold_tick(self, pacing: Pacing, lag: float) -> bool:
+        """One wake-up of :meth:`_hold_natively`, ``lag`` s late: False (nothing done) if
+        the robot no longer just holds or the pacing changed; else its steps, and the
+        /joint_states written into ``_js_cdr`` for the C to publish: True."""
+        with self._lock:
+            if not (self._running and self._pacing is pacing and self._holds()):
+                return False
+            self._record_lag(lag)
+            self._physics_steps(self._publish_every)
+            self._published_state(self._pack_state())
+            return True
 
     def real_time_factor(self) -> float:
         wall = time.monotonic() - self._timing.started_wall

@@ -1,7 +1,7 @@
 """kr6's rcl calls in C (``kr6_description._rcl_io``) on entities of the test's own node, on
 its private domain: robot_state_publisher's relay against the Python core (the same /tf
 bytes, in the same order, the same counts, whichever of the two publishes a message),
-and ``take_all``."""
+``take_all``, and ``paced_run`` (sim_robot's loop while the robot holds)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from struct import error as struct_error
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
@@ -21,8 +22,8 @@ from kr6_description.robot_state import RobotStateCore, joint_state_names, name_
 from kr6_description.ros import qos
 from kr6_description.ros.service_thread import NotForTheExecutor, take_waiting
 from kr6_description.ros.tf_relay import TfRelay
-from kr6_description._rcl_io import (RUN_GUARD, RUN_NO_READER, RUN_PENDING, RUN_TIMEOUT,
-                                     take_all)
+from kr6_description._rcl_io import (RUN_DATA, RUN_GUARD, RUN_NO_READER, RUN_PENDING,
+                                     RUN_TICK, RUN_TIMEOUT, paced_run, take_all)
 from kr6_description.urdf import generate_urdf
 
 SEED = 23
@@ -217,3 +218,87 @@ def test_take_all_takes_every_waiting_message_as_published_oldest_first(ros):
     assert taken == sent and take_waiting(inbox) == []
     with pytest.raises(ValueError, match="null"):
         take_all(0, 1)
+
+
+PACED_TICKS = 25
+PACED_STEP_S = 0.001            # one step of the paced loop (s)
+PACED_PER_WAKE = 4              # steps per wake-up: 4 ms between wake-ups
+
+
+def _paced_endpoints(ros):
+    """(two command subscriptions of the paced loop, a writer to the first, the loop's
+    publisher, what a reader of it received, a wait set for the two), all matched."""
+    node = ros.node
+    group = NotForTheExecutor()
+    commands = [node.create_subscription(JointState, f"paced_test/command_{i}",
+                                         lambda _m: None, qos.COMMAND, raw=True,
+                                         callback_group=group) for i in range(2)]
+    writer = node.create_publisher(JointState, "paced_test/command_0", qos.COMMAND)
+    out = node.create_publisher(JointState, "paced_test/out", qos.STATE_CONSUMER)
+    received: list[bytes] = []
+    node.create_subscription(JointState, "paced_test/out", received.append,
+                             qos.STATE_CONSUMER, raw=True)
+    assert ros.spin_until(lambda: writer.get_subscription_count() == 1 and
+                          out.get_subscription_count() == 1, RECEIVE_TIMEOUT_S)
+    return commands, writer, out, received, _rclpy.WaitSet(2, 0, 0, 0, 0, 0,
+                                                            ros.context.handle)
+
+
+def _paced_run(commands, out, wait_set, buffer, tick, wall0, k=0):
+    with commands[0].handle, commands[1].handle, out.handle, wait_set:
+        return paced_run(wait_set.pointer, [c.handle.pointer for c in commands],
+                         out.handle.pointer, buffer, tick, wall0, 0, PACED_STEP_S, k,
+                         PACED_PER_WAKE)
+
+
+def test_paced_run_ticks_when_due_publishes_each_buffer_and_stops_for_data(ros):
+    """Each tick at its due time (never before), each buffer it wrote published in
+    order, k advanced per wake-up; the tick's False ends the loop before its wake-up; a
+    command waiting ends it too, and stays for Python to take."""
+    commands, writer, out, received, wait_set = _paced_endpoints(ros)
+    names = default_model().joint_names
+    buffer = bytearray(_state(names, np.zeros(6), 10**9))
+    wall0 = time.monotonic()
+    ticks: list[tuple[float, float]] = []
+    sent: list[bytes] = []
+
+    def tick(lag: float) -> bool:
+        if len(ticks) == PACED_TICKS:
+            return False
+        ticks.append((time.monotonic(), lag))
+        buffer[:] = _state(names, np.full(6, 0.01 * len(ticks)), 10**9 + len(ticks) * MS)
+        sent.append(bytes(buffer))
+        return True
+
+    status, k = _paced_run(commands, out, wait_set, buffer, tick, wall0, k=8)
+    assert status == RUN_TICK and k == 8 + PACED_TICKS * PACED_PER_WAKE
+    for n, (called, lag) in enumerate(ticks, start=1):
+        due = wall0 + (8 + n * PACED_PER_WAKE) * PACED_STEP_S
+        assert lag >= 0.0 and called >= due, (n, called - due)
+    assert ros.spin_until(lambda: len(received) == len(sent), RECEIVE_TIMEOUT_S)
+    assert received == sent
+
+    writer.publish(_state(names, np.zeros(6), 10**9))
+    assert ros.spin_until(lambda: writer.wait_for_all_acked(Duration(seconds=0.01)),
+                          RECEIVE_TIMEOUT_S)
+    late: list[float] = []
+    status, k = _paced_run(commands, out, wait_set, buffer,
+                           lambda lag: late.append(lag) or True, time.monotonic() + 3600.0)
+    assert (status, k, late) == (RUN_DATA, 0, [])
+    assert len(take_waiting(commands[0])) == 1 and take_waiting(commands[1]) == []
+
+
+def test_paced_run_raises_the_ticks_error_and_refuses_bad_arguments(ros):
+    commands, _writer, out, _received, wait_set = _paced_endpoints(ros)
+
+    def tick(_lag: float) -> bool:
+        raise ZeroDivisionError("on purpose")
+
+    with pytest.raises(ZeroDivisionError, match="on purpose"):
+        _paced_run(commands, out, wait_set, bytearray(8), tick, time.monotonic())
+    with pytest.raises(ValueError, match="bytearray"):
+        _paced_run(commands, out, wait_set, b"bytes", tick, time.monotonic())
+    with pytest.raises(ValueError, match="null"):
+        paced_run(0, [1], 1, bytearray(8), tick, 0.0, 0, PACED_STEP_S, 0, 1)
+    with pytest.raises(ValueError, match="subscriptions"):
+        paced_run(1, [], 1, bytearray(8), tick, 0.0, 0, PACED_STEP_S, 0, 1)
