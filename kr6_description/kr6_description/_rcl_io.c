@@ -41,10 +41,17 @@
  * the core has no such order (none published yet, or time went backwards): the next
  * message goes to Python. The GIL is released while it runs.
  *
+ * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
+ * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
+ *
+ * Why: at 250 Hz robot_state_publisher's Python take, compute and publish cost 6-10 % of
+ * a core (cold caches at every wake-up), and the fast sim's 14,000 messages a second
+ * saturated it: a third of /tf missing (bench/bench_tf.py, bench/bench_motion.py).
+ *
  * paced_run(wait_set, subscriptions, publisher, buffer, tick, wall0, step0, step_wall, k,
- * per_wake) -> (status, k): a paced loop in C (sim_robot's physics thread while the robot
- * holds). Wake-up n is due at wall0 + (k + n per_wake - step0) step_wall (CLOCK_MONOTONIC
- * s, as Python's time.monotonic); until then it waits (rcl_wait on rclpy's wait set of the
+ * per_wake) -> (status, k): a paced loop in C (sim_robot's realtime physics thread).
+ * Wake-up n is due at wall0 + (k + n per_wake - step0) step_wall (CLOCK_MONOTONIC s, as
+ * Python's time.monotonic); until then it waits (rcl_wait on rclpy's wait set of the
  * subscriptions, addresses; the GIL released); at the due time it calls tick(lag), lag
  * the seconds it is late, with the GIL: tick returns True once it has written the
  * message to send into buffer (a bytearray only this thread writes), which goes out
@@ -53,12 +60,8 @@
  * wake-up too (RUN_DATA: for Python to take). Returns the status and the k reached; an
  * exception of tick is raised, an rcl error RuntimeError.
  *
- * The arithmetic is RobotStateCore's, operation for operation (compiled without FMA
- * contraction), so both give the same bytes (kr6_description/test/test_tf_relay.py).
- *
- * Why: at 250 Hz robot_state_publisher's Python take, compute and publish cost 6-10 % of
- * a core (cold caches at every wake-up), and the fast sim's 14,000 messages a second
- * saturated it: a third of /tf missing (bench/bench_tf.py, bench/bench_motion.py).
+ * Why: sim_robot's Python wake-up at 250 Hz (sleep, two takes of its command topics,
+ * the publish through rclpy) was most of its CPU (bench/bench_motion.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

@@ -70,8 +70,9 @@ of Python), without re-validating the node's own arrays (commands are validated 
 they arrive); /joint_states leave as CDR bytes that one kernel call fills in a template
 (``pack_state``). In ``realtime`` the loop wakes every ``wake_period`` (4 ms: one publish period,
 4 steps at 1 kHz) and runs the steps since (``bench/bench_motion.py`` prints the idle
-CPU); while the robot holds, the wait, the check for commands and the publish are a loop
-in C (``_rcl_io.paced_run``), Python only the steps of each wake-up. In ``fast`` mode messages leave in bursts of
+CPU); the wait, the check for commands and the publish are a loop in C
+(``_rcl_io.paced_run``), Python only each wake-up's steps and the wake-up that takes a
+command. In ``fast`` mode messages leave in bursts of
 ``FAST_PUBLISH_BURST``, each with its own stamp.
 """
 
@@ -196,7 +197,6 @@ class Pacing:
     def with_factor(self, step: int, dt: float, factor: float) -> Pacing:
         """The same schedule up to ``step``, then ``factor`` x real time."""
         return Pacing(self.due(step), step, dt / factor)
-
 
 
 class SimRobot(Node):
@@ -880,16 +880,17 @@ class SimRobot(Node):
         the simulation never runs ahead of real time; each publish period's
         /joint_states leaves right after its steps, with its own stamp. After a host
         stall the missed steps run back to back (never skipped) and the stall is counted.
-        While the robot holds, the loop runs in C (:meth:`_hold_natively`); any other
-        wake-up is :meth:`_realtime_wake`.
+        The loop runs in C (:meth:`_run_paced`); the wake-up after a command came,
+        which takes it, and any wake-up of several publish periods or without the
+        joint_state_broadcaster is :meth:`_realtime_wake`.
         """
         self._k = 0
         python_next = False
         wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.context.handle)
         with wait_set:
             while self._running:
-                if not python_next and self._holds():
-                    python_next = self._hold_natively(wait_set)
+                if not python_next and self._paces_natively():
+                    python_next = self._run_paced(wait_set)
                 else:
                     self._realtime_wake()
                     python_next = False
@@ -918,23 +919,21 @@ class SimRobot(Node):
                 f"host stall: {lag * 1e3:.1f} ms behind, catching up "
                 f"(stall {self._timing.stalls})", throttle_duration_sec=5.0)
 
-    def _holds(self) -> bool:
-        """True while the robot holds still and each wake-up is one plain /joint_states:
-        what :meth:`_hold_natively` runs (no trajectory, no torque command, no /clock,
-        the joint_state_broadcaster active, one publish period per wake-up)."""
-        return (self._mode == "position" and not self._controller.active
-                and self._clock_pub is None and self._publishes_per_wake == 1
-                and self._controllers.active(cm.JSB_NAME))
+    def _paces_natively(self) -> bool:
+        """True while each wake-up is one /joint_states from the joint_state_broadcaster:
+        the wake-ups :meth:`_run_paced` runs (one publish period per wake-up, the
+        broadcaster active)."""
+        return self._publishes_per_wake == 1 and self._controllers.active(cm.JSB_NAME)
 
-    def _hold_natively(self, wait_set) -> bool:
-        """The realtime loop while the robot holds, in C (``_rcl_io.paced_run``: the wait
-        until each wake-up, the check for commands and the publish, GIL released), with
-        :meth:`_hold_tick` for each wake-up's steps. Returns at the first command (True:
+    def _run_paced(self, wait_set) -> bool:
+        """The realtime loop in C (``_rcl_io.paced_run``: the wait until each wake-up, the
+        check for commands and the /joint_states publish, GIL released), with
+        :meth:`_paced_tick` for each wake-up's steps. Returns at the first command (True:
         the next wake-up is Python's, which takes it) or when the tick declines (False).
 
-        Why: with a reader of /tf, the Python wake-up (sleep, two takes of the command
-        topics, steps, publish through rclpy) was most of sim_robot's idle CPU
-        (``./kr6 bench motion``, idle with the client reading /tf).
+        Why: the Python wake-up (sleep, two takes of the command topics, steps, publish
+        through rclpy) was most of sim_robot's CPU, idle and running the milling program
+        (``./kr6 bench motion``: idle with the client reading /tf was over its 8 %).
         """
         pacing = self._pacing
         subscriptions = (self._trajectory_sub.handle, self._effort_sub.handle)
@@ -943,7 +942,7 @@ class SimRobot(Node):
                 status, self._k = paced_run(
                     wait_set.pointer, [h.pointer for h in subscriptions],
                     self._js_pub.handle.pointer, self._js_cdr,
-                    functools.partial(self._hold_tick, pacing), pacing.wall0, pacing.step0,
+                    functools.partial(self._paced_tick, pacing), pacing.wall0, pacing.step0,
                     pacing.step_wall, self._k, self._publish_every)
         except RuntimeError:            # an rcl error: rclpy shut the context down?
             if self.context.ok():
@@ -952,12 +951,12 @@ class SimRobot(Node):
             return False
         return status == RUN_DATA
 
-    def _hold_tick(self, pacing: Pacing, lag: float) -> bool:
-        """One wake-up of :meth:`_hold_natively`, ``lag`` s late: False (nothing done) if
-        the robot no longer just holds or the pacing changed; else its steps, and the
+    def _paced_tick(self, pacing: Pacing, lag: float) -> bool:
+        """One wake-up of :meth:`_run_paced`, ``lag`` s late: False (nothing done) if it
+        is no longer one for the C or the pacing changed; else its steps, and the
         /joint_states written into ``_js_cdr`` for the C to publish: True."""
         with self._lock:
-            if not (self._running and self._pacing is pacing and self._holds()):
+            if not (self._running and self._pacing is pacing and self._paces_natively()):
                 return False
             self._record_lag(lag)
             self._physics_steps(self._publish_every)

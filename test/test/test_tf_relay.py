@@ -240,8 +240,8 @@ def _paced_endpoints(ros):
                              qos.STATE_CONSUMER, raw=True)
     assert ros.spin_until(lambda: writer.get_subscription_count() == 1 and
                           out.get_subscription_count() == 1, RECEIVE_TIMEOUT_S)
-    return commands, writer, out, received, _rclpy.WaitSet(2, 0, 0, 0, 0, 0,
-                                                            ros.context.handle)
+    wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, ros.context.handle)
+    return commands, writer, out, received, wait_set
 
 
 def _paced_run(commands, out, wait_set, buffer, tick, wall0, k=0):
