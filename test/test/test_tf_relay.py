@@ -282,8 +282,11 @@ def test_paced_run_ticks_when_due_publishes_each_buffer_and_stops_for_data(ros):
     assert ros.spin_until(lambda: writer.wait_for_all_acked(Duration(seconds=0.01)),
                           RECEIVE_TIMEOUT_S)
     late: list[float] = []
+    # The first wake-up is due in RECEIVE_TIMEOUT_S (the bound if the data went unseen:
+    # the tick then ends the loop).
     status, k = _paced_run(commands, out, wait_set, buffer,
-                           lambda lag: late.append(lag) or True, time.monotonic() + 3600.0)
+                           lambda lag: late.append(lag) or False,
+                           time.monotonic() + RECEIVE_TIMEOUT_S)
     assert (status, k, late) == (RUN_DATA, 0, [])
     assert len(take_waiting(commands[0])) == 1 and take_waiting(commands[1]) == []
 
