@@ -202,3 +202,33 @@ def test_a_stopped_sim_exits_cleanly(ros):
         ros.processes.remove(proc)
         log = proc.tail(200)
         assert rc == 0 and "Traceback" not in log, f"exit {rc}:\n{log}"
+
+
+#: Stamps of consecutive /joint_states: one publish period apart (s), to this (s).
+STAMP_TOL_S = 1e-6
+PUBLISH_PERIOD_S = 0.004
+STAMPED_STATES = 100
+
+
+@pytest.mark.parametrize("wake_period", ["0.004", "0.008"])
+def test_both_realtime_loops_publish_every_period_and_follow(ros, wake_period):
+    """The C loop (``paced_run``, one publish period per wake-up: the default) and
+    Python's own wake-up (two periods per wake-up): a /joint_states every publish
+    period, each with its own stamp, none lost, and a trajectory followed to its end."""
+    proc = ros.start("sim_robot", ros_args=["-p", f"wake_period:={wake_period}"])
+    client = SimClient(ros)
+    every: list[JointState] = []        # a reader as deep as sim_robot's writer: none lost
+    ros.node.create_subscription(JointState, names.JOINT_STATES, every.append,
+                                 qos.STATE_CONSUMER)
+    assert ros.spin_until(lambda: len(every) > 5 or not proc.alive(),
+                          START_TIMEOUT_S), proc.tail()
+    first = len(every)
+    assert ros.spin_until(lambda: len(every) > first + STAMPED_STATES, START_TIMEOUT_S)
+    stamps = np.array([s.header.stamp.sec + s.header.stamp.nanosec * 1e-9
+                       for s in every[first:]])
+    np.testing.assert_allclose(np.diff(stamps), PUBLISH_PERIOD_S, atol=STAMP_TOL_S)
+    assert ros.spin_until(lambda: client.trajectory.get_subscription_count() > 0, 10.0)
+    client.trajectory.publish(_to(Q_TEST))
+    assert ros.spin_until(lambda: np.abs(client.q - Q_TEST).max() < SETTLE_TOL_RAD, 10.0), \
+        client.q
+    assert proc.alive(), proc.tail()
