@@ -243,7 +243,7 @@ static int fill_strings(rosidl_runtime_c__String__Sequence *dst, PyObject *fast)
 static int fk_response(moveit_msgs__srv__GetPositionFK_Response *res, PyObject *answer)
 {
     long long sec, nanosec;
-    PyObject *links = NULL, *poses = NULL, *seq;
+    PyObject *links = NULL, *poses = NULL, *frame_id = NULL, *seq;
     Py_ssize_t n;
     int ret = -1;
     if (error_code(&res->error_code, answer) < 0 || long_attr(answer, "stamp_sec", &sec) < 0
@@ -261,7 +261,8 @@ static int fk_response(moveit_msgs__srv__GetPositionFK_Response *res, PyObject *
         goto done;
     poses = PySequence_Fast(seq, "poses");
     Py_DECREF(seq);
-    if (!poses || fill_strings(&res->fk_link_names, links) < 0)
+    if (!poses || !(frame_id = attr(answer, "frame_id"))
+        || fill_strings(&res->fk_link_names, links) < 0)
         goto done;
     n = PySequence_Fast_GET_SIZE(poses);
     if (!geometry_msgs__msg__PoseStamped__Sequence__init(&res->pose_stamped, (size_t)n)) {
@@ -272,7 +273,7 @@ static int fk_response(moveit_msgs__srv__GetPositionFK_Response *res, PyObject *
         geometry_msgs__msg__PoseStamped *p = &res->pose_stamped.data[i];
         double v[7];
         if (doubles(v, 7, PySequence_Fast_GET_ITEM(poses, i), "poses[i]") < 0
-            || assign_attr(&p->header.frame_id, answer, "frame_id") < 0)
+            || assign(&p->header.frame_id, frame_id) < 0)
             goto done;
         p->header.stamp.sec = (int32_t)sec;
         p->header.stamp.nanosec = (uint32_t)nanosec;
@@ -288,6 +289,7 @@ static int fk_response(moveit_msgs__srv__GetPositionFK_Response *res, PyObject *
 done:
     Py_XDECREF(links);
     Py_XDECREF(poses);
+    Py_XDECREF(frame_id);
     return ret;
 }
 

@@ -34,8 +34,9 @@ from sensor_msgs.msg import JointState
 from kr6_description.model import RobotModel
 from kr6_description.poses import InvalidPoseError, position_quaternion_floats
 from kr6_description.ros.conversions import (MessageConversionError, absurd_positions,
-                                             joint_state_from_arrays, matrix_from_floats,
-                                             outside_bounds, q_from_names_positions)
+                                             fill_pose_floats, joint_state_from_arrays,
+                                             matrix_from_floats, outside_bounds, pose_floats,
+                                             q_from_names_positions)
 from kr6_interfaces.msg import ErrorCodes, IKSolution
 from kr6_interfaces.srv import GetPositionFK, GetPositionIK
 from kr6_kinematics.ik import IKResult
@@ -97,8 +98,7 @@ def fk_pose(kin: Kinematics, q: np.ndarray, link: str, frame_prefix: str = "") -
     RequestError for an unknown link or a non-finite pose (header stamp left to the
     caller)."""
     pose = PoseStamped()
-    p, o = pose.pose.position, pose.pose.orientation
-    p.x, p.y, p.z, o.x, o.y, o.z, o.w = fk_pose_floats(kin, q, link)
+    fill_pose_floats(pose.pose, fk_pose_floats(kin, q, link))
     pose.header.frame_id = frame_prefix + kin.model.base_frame
     return pose
 
@@ -120,9 +120,8 @@ def target_matrix(kin: Kinematics, target: PoseStamped, field: str,
                   frame_prefix: str = "") -> np.ndarray:
     """X (4, 4) of an IK target in base_link (frame ``frame_prefix`` + base_link);
     RequestError for another frame, a malformed pose or an absurd position."""
-    p, o = target.pose.position, target.pose.orientation
-    return target_matrix_of(kin, target.header.frame_id, (p.x, p.y, p.z, o.x, o.y, o.z, o.w),
-                            field, frame_prefix)
+    return target_matrix_of(kin, target.header.frame_id, pose_floats(target.pose), field,
+                            frame_prefix)
 
 
 def target_matrix_of(kin: Kinematics, frame_id: str, pose: tuple[float, ...], field: str,

@@ -60,7 +60,8 @@ from moveit_msgs.msg import MoveItErrorCodes
 from moveit_msgs.srv import GetPositionFK, GetPositionIK
 
 from kr6_description.model import RobotModel
-from kr6_description.ros.conversions import fill_joint_state, sec_nanosec_to_seconds
+from kr6_description.ros.conversions import (fill_joint_state, fill_pose_floats, pose_floats,
+                                             sec_nanosec_to_seconds)
 from kr6_description.srdf import GROUP
 from kr6_kinematics.kinematics import Kinematics
 from kr6_kinematics.kinematics_requests import (RequestError, check_frame, fk_pose_floats,
@@ -74,12 +75,11 @@ _EPS = float(np.finfo(float).eps)
 JOINT_CONSTRAINT_SLACK = 2.0 * _EPS
 
 #: A target pose: (header.frame_id, x, y, z, qx, qy, qz, qw).
-Target = tuple
+Target = tuple[str, float, float, float, float, float, float, float]
 
 
-def _target_of(pose) -> Target:
-    p, o = pose.pose.position, pose.pose.orientation
-    return (pose.header.frame_id, p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+def _target_of(pose: PoseStamped) -> Target:
+    return (pose.header.frame_id, *pose_floats(pose.pose))
 
 
 @dataclass(frozen=True)
@@ -161,8 +161,7 @@ class FKAnswer:
             pose = PoseStamped()
             pose.header.frame_id = self.frame_id
             pose.header.stamp.sec, pose.header.stamp.nanosec = self.stamp_sec, self.stamp_nanosec
-            p, o = pose.pose.position, pose.pose.orientation
-            p.x, p.y, p.z, o.x, o.y, o.z, o.w = values
+            fill_pose_floats(pose.pose, values)
             poses.append(pose)
         res.pose_stamped = poses
         res.fk_link_names = list(self.links)

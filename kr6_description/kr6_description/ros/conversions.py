@@ -568,8 +568,20 @@ def matrix_from_pose(msg: Pose, norm_tolerance: float = UNIT_QUATERNION_TOLERANC
     A NaN/inf or a quaternion whose norm is off 1 by more than ``norm_tolerance`` is an
     error.
     """
+    return matrix_from_floats(pose_floats(msg), norm_tolerance, field)
+
+
+def pose_floats(msg: Pose) -> tuple[float, ...]:
+    """(x, y, z, qx, qy, qz, qw) of a geometry_msgs/Pose."""
     p, o = msg.position, msg.orientation
-    return matrix_from_floats((p.x, p.y, p.z, o.x, o.y, o.z, o.w), norm_tolerance, field)
+    return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+
+
+def fill_pose_floats(msg: Pose, values: Sequence[float]) -> Pose:
+    """Write (x, y, z, qx, qy, qz, qw) into an existing geometry_msgs/Pose; returns it."""
+    p, o = msg.position, msg.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = values
+    return msg
 
 
 def matrix_from_floats(values: Sequence[float],
@@ -591,10 +603,7 @@ def pose_from_matrix(X: np.ndarray) -> Pose:
 
 def fill_pose(msg: Pose, X: np.ndarray) -> Pose:
     """Write X (4, 4) into an existing geometry_msgs/Pose (no new messages); returns it."""
-    position, orientation = msg.position, msg.orientation
-    (position.x, position.y, position.z, orientation.x, orientation.y, orientation.z,
-     orientation.w) = position_quaternion_floats(X)
-    return msg
+    return fill_pose_floats(msg, position_quaternion_floats(X))
 
 
 def point_to_array(msg: Point, field: str = "point") -> np.ndarray:

@@ -161,9 +161,10 @@ class ServiceThread(WaitThread):
                 return
             for service, callback, native in self._services:
                 if service.handle.pointer in ready:
-                    serve = self._serve if native is None else self._serve_natively
                     for _ in range(BATCH):
-                        if not serve(service, callback, native):
+                        took = (self._serve(service, callback) if native is None
+                                else self._serve_natively(service, callback, native))
+                        if not took:
                             break
 
     def _serve_natively(self, service: Service, callback: Callable[..., Any],
@@ -180,8 +181,7 @@ class ServiceThread(WaitThread):
             self._node.get_logger().error(f"{service.srv_name}: {exc!r}")
             return False
 
-    def _serve(self, service: Service, callback: Callable[[Any, Any], Any],
-               _native: None = None) -> bool:
+    def _serve(self, service: Service, callback: Callable[[Any, Any], Any]) -> bool:
         """Take and answer one request; False when there was none to take."""
         try:
             with service.handle:
